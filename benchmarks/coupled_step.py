@@ -16,8 +16,8 @@ import time
 import dolfinx_solver  # noqa: F401
 from mpi4py import MPI
 
-from vansfem.collapse import FluidHalf, prepare
-from vansfem.scene import FluidParameters, GeometryParameters, Scene, TimeParameters
+from vansfem.runs.collapse import FluidHalf, prepare
+from vansfem.runs.scene import FluidParameters, GeometryParameters, Scene, TimeParameters
 
 parser = argparse.ArgumentParser()
 parser.add_argument("--steps", type=int, default=100)

@@ -20,8 +20,8 @@ import dolfinx_solver  # noqa: F401
 import numpy as np
 from mpi4py import MPI
 
-from vansfem.ibm_collapse import IBMHalf, prepare_reduced
-from vansfem.scene import ContactParameters, FluidParameters, GeometryParameters, Scene
+from vansfem.runs.ibm_collapse import IBMHalf, prepare_reduced
+from vansfem.runs.scene import ContactParameters, FluidParameters, GeometryParameters, Scene
 
 
 def scene(resolution: float, scheme: str) -> Scene:

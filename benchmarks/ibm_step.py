@@ -29,8 +29,8 @@ import numpy as np
 from dolfinx import mesh
 from mpi4py import MPI
 
-from vansfem.ibm import InterfaceModel
-from vansfem.ibm_flow import IBMFlow
+from vansfem.ibm.fluid import IBMFlow
+from vansfem.ibm.indicator import InterfaceModel
 
 PARTS = ("indicator", "assemble", "reduce", "solve", "forces")
 

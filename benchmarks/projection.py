@@ -1,4 +1,4 @@
-"""Cost of the particle ↔ mesh projection (vansfem.projection), printed as JSON.
+"""Cost of the particle ↔ mesh projection (vansfem.coupling.projection), printed as JSON.
 
 For each mesh (2D spanwise-averaged and 3D, Δx = d) and particle count N (a random suspension at
 φ ≈ 0.3–0.6, σ = d) it times, best of `--repeat` after a warm-up (numba compiled and cached):
@@ -28,7 +28,7 @@ import ufl  # noqa: F401
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from vansfem.projection import CellLocator, ParticleInterpolator, Projector
+from vansfem.coupling.projection import CellLocator, ParticleInterpolator, Projector
 
 COMM = MPI.COMM_WORLD
 D = 1.0

@@ -41,9 +41,9 @@ def run_case(dim: int, n: int, solver_name: str, steps: int, dt: float) -> dict:
     from mpi4py import MPI
 
     from meshes.box import box_mesh
-    from vansfem.boundary import NoSlip
-    from vansfem.closures import drag_lacaze
-    from vansfem.vans import VANSSolver
+    from vansfem.vans.boundary import NoSlip
+    from vansfem.vans.closures import drag_lacaze
+    from vansfem.vans.solver import VANSSolver
 
     comm = MPI.COMM_WORLD
     t0 = time.perf_counter()

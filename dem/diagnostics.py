@@ -1,4 +1,4 @@
-"""Diagnostics of a granular collapse: centre of mass, front, energies, surface, T95 (DESIGN.md §2).
+"""Diagnostics of a granular collapse: centre of mass, front, energies, surface, T95 (docs/design.md §2).
 
 Conventions (seed §2.1 and §3.2). The column stands against the back wall at ``x = x_wall`` on the floor
 ``y = y_floor``; x is the flow direction, y the vertical (gravity along −y), z spanwise. All lengths are

@@ -3,7 +3,7 @@
 Time integration (docs/dem.md, "Integrator"): velocity Verlet (kick–drift–kick), symplectic and
 second order; forces at t_{n+1} use x_{n+1} and the half-step velocity v_{n+1/2}. The second half
 kick of step n and the first of step n+1 are fused into one pass over the particles. Each half kick
-is implicit in the linear drag (DESIGN.md §3) with h = Δt/2:
+is implicit in the linear drag (docs/design.md §3) with h = Δt/2:
 
     v ← (v + h (F/m + g + β u / m)) / (1 + h β / m),
 

@@ -413,7 +413,7 @@ class Simulation:
             force: external force F_i, (N, 3) or (3,) [N].
             torque: external torque T_i, (N, 3) or (3,) [N m].
             drag_coefficient: linear drag coefficient β_i ≥ 0, (N,) or scalar [kg/s]; the drag
-                β_i (u_i − v_i) is integrated implicitly (DESIGN.md §3).
+                β_i (u_i − v_i) is integrated implicitly (docs/design.md §3).
             drag_velocity: the fluid velocity u_i seen by each particle, (N, 3) or (3,) [m/s].
         """
         n = self._x.shape[0]

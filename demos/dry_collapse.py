@@ -4,7 +4,7 @@
 # spanwise), initial solid fraction φ_i = 0.58, is released at t = 0 by removing the gate at x = L_i and
 # spreads over a floor of length L_x ≈ 3 L_i (seed §1.3, table 1, without the fluid). We follow the front
 # X_f, the centre of mass (X_g, Y_g) and the energies until the deposit is at rest, and report the runout
-# (X_f − L_i)/L_i and the spreading time T95·√(g/H_i) (DESIGN.md §2).
+# (X_f − L_i)/L_i and the spreading time T95·√(g/H_i) (docs/design.md §2).
 #
 # Usage: `python demos/dry_collapse.py [--out output/dry_collapse] [--quick]`; `make demo` runs it.
 

@@ -13,14 +13,14 @@
 # - column: a = 0.5 (seed), L_i/d = 6 (H_i = 3 d, 43 grains): the smallest column that still has a
 #   few grain layers to collapse. dem.packing prepares columns from L_i/d = 8, H_i/d = 6, L_z/d = 3
 #   only (φ_i is measured 2 d from every boundary), so the column is cut from the prepared
-#   L_i/d = 12, a = 0.5, L_z = 3 d column (vansfem.ibm_collapse: the protocol's cut, applied to x too,
+#   L_i/d = 12, a = 0.5, L_z = 3 d column (vansfem.runs.ibm_collapse: the protocol's cut, applied to x too,
 #   then a relaxation with the gate closed). L_z = 3 d periodic (the preparation's minimum; 1–2 d would
 #   be cheaper but cannot be prepared). φ_i = 0.58, St = 0.5, r = 1.6 (seed table 1), the contact law
 #   of the mesoscale demo (linear, e = 0.9, μ_p = 0.5, overlap 10⁻³ d under the parent column).
 # - tank: L_x = 2 L_i (the runout of a = 0.5 is < 1 L_i, figure 7), L_y = 0.8 L_i (seed).
 # - fluid: d/Δx = 3 (--resolution; the seed uses 20), uniform tetrahedra, P2–P1, BDF2, periodic z,
 #   no-slip walls and floor, traction-free top, the fractional (pressure-correction) scheme of
-#   vansfem.ibm_flow with SOR-preconditioned velocity steps (MUMPS at 10⁵ dofs costs minutes a step).
+#   vansfem.ibm.fluid with SOR-preconditioned velocity steps (MUMPS at 10⁵ dofs costs minutes a step).
 #   The cost grows as (d/Δx)⁵ at a fixed Λ (cells³ and Δt_f ∝ Δx²): measured on 2 quiet ranks, 206 s
 #   in all at d/Δx = 3 (1.3·10⁵ dofs, 0.99 s per coupled step) and 17.5 min at d/Δx = 4 (3.0·10⁵ dofs,
 #   2.9 s per step; same front to 0.003 L_i); d/Δx = 3 keeps the demo well inside 30 minutes on a
@@ -41,8 +41,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vansfem.ibm_collapse import run_ibm_collapse
-from vansfem.scene import (
+from vansfem.runs.ibm_collapse import run_ibm_collapse
+from vansfem.runs.scene import (
     COUPLING_STABILITY,
     PHI_DENSE,
     ContactParameters,

@@ -1,5 +1,5 @@
 """A sphere settling on the axis of a closed cylinder (D = 10 d): the axisymmetric IBM with the monolithic
-grain coupling of vansfem.ibm_axisym, against Haberman–Sayre × Schiller–Naumann (docs/ibm.md §5).
+grain coupling of vansfem.ibm.axisym, against Haberman–Sayre × Schiller–Naumann (docs/ibm.md §5).
 
 Three studies, each a table on stdout and rows of docs/figures/ibm_settling.csv:
 
@@ -24,8 +24,7 @@ import dolfinx_solver  # noqa: F401
 import numpy as np
 from mpi4py import MPI
 
-from vansfem.ibm import InterfaceModel
-from vansfem.ibm_axisym import (
+from vansfem.ibm.axisym import (
     SETTLING_CASE,
     AxisymmetricSphereFlow,
     container_mesh,
@@ -34,7 +33,8 @@ from vansfem.ibm_axisym import (
     schiller_naumann,
     settling_case,
 )
-from vansfem.ibm_validation import observed_order
+from vansfem.ibm.indicator import InterfaceModel
+from vansfem.ibm.validation import observed_order
 
 comm = MPI.COMM_WORLD
 ROOT = Path(__file__).resolve().parents[1]

@@ -1,7 +1,7 @@
 """Figure 5a of the seed: φ_solid|i/φ_i against σ/d for R_o and R_i.
 
 φ_solid|i of (2.1) uses ∫ α_j dV of each grain alone, so φ_solid|i/φ_i = V_solid/(π d³/6) exactly
-(vansfem.ibm.solid_fraction_ratio). Beside it, the volume fraction of the *combined* indicator
+(vansfem.ibm.indicator.solid_fraction_ratio). Beside it, the volume fraction of the *combined* indicator
 α = min(1, Σ α_j), measured by midpoint quadrature on a 96³ grid of a periodic FCC packing — at
 φ_i = 0.58 (expanded lattice: nearest gap 0.084 d) and at contact (φ = 0.7405) — shows what the cap
 removes where the shells of grains overlap. Result: nothing, up to the quadrature error — for R_o the
@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from vansfem.ibm import GrainIndicator, InterfaceModel, solid_fraction_ratio
+from vansfem.ibm.indicator import GrainIndicator, InterfaceModel, solid_fraction_ratio
 
 
 def fcc(n_cells: int, phi: float, d: float = 1.0) -> tuple[np.ndarray, float]:

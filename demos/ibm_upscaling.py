@@ -1,7 +1,7 @@
 """Drag upscaled from fixed random arrays of spheres (seed §3.1, Appendix A, figures 6 and 10).
 
 Each case: a periodic cube of side L = box·d with N non-overlapping random spheres
-(`vansfem.ibm_validation.random_sphere_packing`: seeded uniform centres relaxed until no pair overlaps),
+(`vansfem.ibm.validation.random_sphere_packing`: seeded uniform centres relaxed until no pair overlaps),
 steady penalised Stokes driven by the mean pressure gradient G = e_x (`random_array`: uniform
 tetrahedral mesh, σ = Δx, Λ = ρΔx²/(ητ) = 10³, R_i and R_o, ρ = η = d = 1). Extracted:
 
@@ -65,8 +65,8 @@ SHEAR_COLUMNS = ["case", "interface", "phi", "d_over_dx", "box_over_d", "dofs", 
 def random_case(phi: float, seed: int, interface: str, d_over_dx: float, box: float, n_centres: int
                 ) -> tuple[dict, dict]:
     """One random array: the CSV row and the local (Gaussian-averaged) samples."""
-    from vansfem import upscaling as up
-    from vansfem.ibm_validation import random_array
+    from vansfem.ibm import upscaling as up
+    from vansfem.ibm.validation import random_array
 
     t0 = time.perf_counter()
     run = random_array(phi, d_over_dx, box, interface, seed=seed)
@@ -101,7 +101,7 @@ def sc_case(phi: float, interface: str, d_over_dx: float) -> tuple[dict, dict]:
     """Simple cubic array on a uniform box mesh (ibm_validation.sphere_array) vs Zick & Homsy."""
     import resource
 
-    from vansfem.ibm_validation import sphere_array
+    from vansfem.ibm.validation import sphere_array
 
     t0 = time.perf_counter()
     # sphere_array's uniform mesh has n = round((d/Δx)/d) cells per unit cell; R_i needs R ≥ 2σ = 2Δx:
@@ -121,8 +121,8 @@ def sc_case(phi: float, interface: str, d_over_dx: float) -> tuple[dict, dict]:
 
 def shear_case(phi: float, interface: str, d_over_dx: float) -> tuple[dict, dict]:
     """A torque-free sphere in plane Couette flow (ibm_validation.sheared_sphere): η_eff of (3.7)."""
-    from vansfem import upscaling as up
-    from vansfem.ibm_validation import sheared_sphere
+    from vansfem.ibm import upscaling as up
+    from vansfem.ibm.validation import sheared_sphere
 
     t0 = time.perf_counter()
     r = sheared_sphere(phi, d_over_dx, interface)
@@ -166,8 +166,8 @@ COLUMNS = ["case", "interface", "phi_target", "phi", "phi_alpha", "n_grains", "s
 
 def analyse(rows: list[dict], locals_: list[dict], d_over_dx: float) -> dict:
     """Fits of ξ, closure comparisons and sliding-window means (per interface, main resolution)."""
-    from vansfem import closures
-    from vansfem import upscaling as up
+    from vansfem.ibm import upscaling as up
+    from vansfem.vans import closures
 
     out: dict = {}
     for iface in sorted({r["interface"] for r in rows if r["case"] == "random"}):
@@ -214,8 +214,8 @@ def plot(rows: list[dict], locals_: list[dict], summary: dict, shear_rows: list[
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from vansfem import closures
-    from vansfem import upscaling as up
+    from vansfem.ibm import upscaling as up
+    from vansfem.vans import closures
 
     p = np.linspace(0.01, 0.55, 200)
     vdh = up.seed_drag_from_normalised_force(p, up.van_der_hoef_drag(p))
@@ -442,7 +442,7 @@ def main(argv: list[str] | None = None) -> None:
 
 def viscosity_summary(shear_rows: list[dict]) -> dict:
     """ζ of (3.2) fitted (± standard error) to η_eff/η of the window, per interface and resolution."""
-    from vansfem import upscaling as up
+    from vansfem.ibm import upscaling as up
 
     out = {}
     for iface in sorted({r["interface"] for r in shear_rows}):

@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from vansfem.collapse import run_collapse
-from vansfem.scene import (
+from vansfem.runs.collapse import run_collapse
+from vansfem.runs.scene import (
     COUPLING_STABILITY,
     PHI_DENSE,
     ContactParameters,
@@ -84,7 +84,7 @@ summary = run_collapse(scene)
 # ## Checks
 #
 # The exchange of momentum between the fluid and the grains balances to round-off (the ledger of
-# vansfem.coupling), the fluid volume is conserved to solver tolerance at every step, the deposit spread
+# vansfem.coupling.step), the fluid volume is conserved to solver tolerance at every step, the deposit spread
 # and every output was written.
 out = Path(args.out)
 assert summary["exchange_residual"] < 1e-10, summary["exchange_residual"]

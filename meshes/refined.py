@@ -1,7 +1,5 @@
 """gmsh boxes (and a ball) refined where the grains are: a region, around spheres, along a path.
 
-Owner: IBM helper.
-
 The target cell size is h(x) = min(h_coarse, min_k h_k(x)) over the refinements k, each
 h_k = h_fine inside its zone and growing linearly to h_coarse over a transition distance outside it:
 
@@ -12,7 +10,7 @@ with δ_k the distance from x to the zone (0 inside): a box (`RegionRefinement`)
 radius ``width`` around a polyline (`PathRefinement`, e.g. a settling path). h(x) is handed to gmsh
 through ``gmsh.model.mesh.setSizeCallback`` (sizes from points, curvature and boundaries off), so that
 any zone shape is allowed. Periodic axes get ``setPeriodic`` face pairs: nodes on opposite faces match
-to round-off, as `vansfem.periodic` requires. Use ``h_fine = d / (d/Δx)`` with d/Δx ∈ {5, 10, 20}.
+to round-off, as `vansfem.vans.periodic` requires. Use ``h_fine = d / (d/Δx)`` with d/Δx ∈ {5, 10, 20}.
 
 Facet names: left/right (x), bottom/top (y), back/front (z), as `meshes.box`; the ball has "outer".
 """

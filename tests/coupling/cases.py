@@ -17,11 +17,11 @@ from dem.simulation import Simulation
 from dem.state import ParticleState
 from dem.walls import Domain
 from meshes.box import box_mesh
-from vansfem.boundary import FreeSlip, NoSlip
-from vansfem.closures import DragLaw
-from vansfem.coupling import VANSDEMCoupling
-from vansfem.projection import Projector
-from vansfem.vans import VANSSolver
+from vansfem.coupling.projection import Projector
+from vansfem.coupling.step import VANSDEMCoupling
+from vansfem.vans.boundary import FreeSlip, NoSlip
+from vansfem.vans.closures import DragLaw
+from vansfem.vans.solver import VANSSolver
 
 D, RHO_P, RHO_F, ETA, G = 1e-4, 2500.0, 1000.0, 1e-2, 9.81
 V_STOKES = (RHO_P - RHO_F) * G * D**2 / (18 * ETA)   # 8.175e-4 m/s
@@ -143,8 +143,14 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
     """The small collapse with ρ_f/ρ_p = 1e-6 at ν = 1e-6 m²/s, and the same collapse dry."""
     from dem.diagnostics import front_position
     from dem.walls import Domain, PlaneWall
-    from vansfem import collapse
-    from vansfem.scene import FluidParameters, GeometryParameters, OutputParameters, Scene, TimeParameters
+    from vansfem.runs import collapse
+    from vansfem.runs.scene import (
+        FluidParameters,
+        GeometryParameters,
+        OutputParameters,
+        Scene,
+        TimeParameters,
+    )
 
     rho_f = 2500.0 * 1e-6
     scene = Scene(name="vanishing", geometry=GeometryParameters(column_length=12, depth=3),

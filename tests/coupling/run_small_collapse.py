@@ -6,8 +6,8 @@ import sys
 from mpi4py import MPI
 
 from dem.diagnostics import load_timeseries
-from vansfem.collapse import run_collapse
-from vansfem.scene import FluidParameters, GeometryParameters, OutputParameters, Scene, TimeParameters
+from vansfem.runs.collapse import run_collapse
+from vansfem.runs.scene import FluidParameters, GeometryParameters, OutputParameters, Scene, TimeParameters
 
 out = sys.argv[1]
 scene = Scene(name="small", geometry=GeometryParameters(column_length=12, depth=3),

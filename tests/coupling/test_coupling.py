@@ -57,7 +57,7 @@ def test_bed_at_rest_carries_its_buoyant_weight(model, dt_over_tau, steps):
 
 
 def test_fluid_step_above_the_stability_bound_is_refused():
-    from vansfem.scene import FluidParameters, Scene, SceneError, TimeParameters
+    from vansfem.runs.scene import FluidParameters, Scene, SceneError, TimeParameters
 
     with pytest.raises(SceneError, match="time.fluid_step = 0.02"):
         Scene(fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6, drag_exponent=3.0),
@@ -65,7 +65,7 @@ def test_fluid_step_above_the_stability_bound_is_refused():
 
 
 def _small_scene(folder, end_time, fluid):
-    from vansfem.scene import GeometryParameters, OutputParameters, Scene, TimeParameters
+    from vansfem.runs.scene import GeometryParameters, OutputParameters, Scene, TimeParameters
 
     return Scene(name="small", geometry=GeometryParameters(column_length=12, depth=3),
                  fluid=fluid, time=TimeParameters(end_time=end_time, fluid_step=0.02),
@@ -73,8 +73,8 @@ def _small_scene(folder, end_time, fluid):
 
 
 def test_collapse_conserves_fluid_volume_and_exchanged_momentum(tmp_path):
-    from vansfem.collapse import run_collapse
-    from vansfem.scene import FluidParameters
+    from vansfem.runs.collapse import run_collapse
+    from vansfem.runs.scene import FluidParameters
 
     s = run_collapse(_small_scene(tmp_path, 1.0, FluidParameters(model="A", stokes=0.5, density_ratio=1.6)),
                      progress=False)

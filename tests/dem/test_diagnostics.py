@@ -1,4 +1,4 @@
-"""Collapse diagnostics against closed forms (DESIGN.md §2, seed §2.1)."""
+"""Collapse diagnostics against closed forms (docs/design.md §2, seed §2.1)."""
 
 import math
 

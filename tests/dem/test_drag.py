@@ -1,4 +1,4 @@
-"""Implicit linear drag (DESIGN.md §3): stable and monotone even for relaxation times ≪ Δt.
+"""Implicit linear drag (docs/design.md §3): stable and monotone even for relaxation times ≪ Δt.
 
 Analytic reference: m dv/dt = F + m g + β (u − v) has the fixed point (terminal velocity)
 v_T = u + (F + m g)/β, approached as v − v_T ∝ exp(−t/τ) with τ = m/β. Each half kick is an

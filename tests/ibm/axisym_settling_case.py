@@ -1,4 +1,4 @@
-"""The coupled axisymmetric settling of vansfem.ibm_axisym at a coarse resolution, on any number of ranks.
+"""The coupled axisymmetric settling of vansfem.ibm.axisym at a coarse resolution, on any number of ranks.
 
 Usage: python axisym_settling_case.py D_OVER_DX RE TRAVEL CFL [MAX_STEPS]. Prints one line ``RESULT {json}``
 (rank 0) with the velocity history, the terminal estimate, the reference and the largest residual
@@ -11,7 +11,7 @@ import sys
 import dolfinx_solver  # noqa: F401
 from mpi4py import MPI
 
-from vansfem.ibm_axisym import settling_case
+from vansfem.ibm.axisym import settling_case
 
 comm = MPI.COMM_WORLD
 n, re, travel, cfl = (float(a) for a in sys.argv[1:5])

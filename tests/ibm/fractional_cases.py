@@ -22,8 +22,8 @@ import ufl
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from vansfem.ibm import InterfaceModel
-from vansfem.ibm_flow import IBMFlow
+from vansfem.ibm.fluid import IBMFlow
+from vansfem.ibm.indicator import InterfaceModel
 
 comm = MPI.COMM_WORLD
 

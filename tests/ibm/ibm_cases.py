@@ -19,9 +19,9 @@ import ufl
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from vansfem.ibm import InterfaceModel, solid_volume
-from vansfem.ibm_flow import IBMFlow
-from vansfem.ibm_validation import cylinder_array, sphere_array
+from vansfem.ibm.fluid import IBMFlow
+from vansfem.ibm.indicator import InterfaceModel, solid_volume
+from vansfem.ibm.validation import cylinder_array, sphere_array
 
 comm = MPI.COMM_WORLD
 
@@ -62,7 +62,7 @@ def volume(n):
     """2D: ∫ α_h dA of one disc (R = 0.25, R_o, σ = 0.05) on an n × n crossed mesh."""
     msh = mesh.create_unit_square(comm, n, n, diagonal=mesh.DiagonalType.crossed)
     V = fem.functionspace(msh, ("Lagrange", 1))
-    from vansfem.ibm import GrainIndicator
+    from vansfem.ibm.indicator import GrainIndicator
 
     model = InterfaceModel.ro(0.05)
     ind = GrainIndicator(V.tabulate_dof_coordinates(), model)

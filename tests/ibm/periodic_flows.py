@@ -1,4 +1,4 @@
-"""Periodic flows solved through vansfem.periodic, on any number of ranks (run by test_periodic.py).
+"""Periodic flows solved through vansfem.vans.periodic, on any number of ranks (run by test_periodic.py).
 
 Prints one JSON line on rank 0 with the errors and integrals that the test asserts.
 
@@ -21,7 +21,7 @@ import ufl
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from vansfem.periodic import PeriodicConstraint, PeriodicLinearSolver
+from vansfem.vans.periodic import PeriodicConstraint, PeriodicLinearSolver
 
 comm = MPI.COMM_WORLD
 

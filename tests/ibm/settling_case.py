@@ -22,9 +22,9 @@ from dem.simulation import Simulation
 from dem.state import ParticleState
 from dem.walls import Domain
 from meshes.refined import RegionRefinement, refined_box
-from vansfem.ibm import InterfaceModel
-from vansfem.ibm_coupling import IBMDEMCoupling
-from vansfem.ibm_flow import IBMFlow
+from vansfem.ibm.coupling import IBMDEMCoupling
+from vansfem.ibm.fluid import IBMFlow
+from vansfem.ibm.indicator import InterfaceModel
 
 comm = MPI.COMM_WORLD
 

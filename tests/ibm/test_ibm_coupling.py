@@ -1,4 +1,4 @@
-"""IBM/DEM coupling (vansfem.ibm_coupling): a sphere settling through a periodic cell.
+"""IBM/DEM coupling (vansfem.ibm.coupling): a sphere settling through a periodic cell.
 
 Conservation law: with the mean pressure gradient carrying the weight of the whole cell, the total
 momentum m_p v_p + ρ (∫_Ω u dV − ∫_{V_j} u dV) of (1.4) stays zero (up to the one-step lag of the

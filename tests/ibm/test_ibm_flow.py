@@ -1,4 +1,4 @@
-"""vansfem.ibm_flow: the penalised fluid, the force balance and the drag of a periodic array.
+"""vansfem.ibm.fluid: the penalised fluid, the force balance and the drag of a periodic array.
 
 References:
 - Sangani & Acrivos, Int. J. Multiphase Flow 8, 193 (1982), table 1: square array of cylinders at
@@ -6,7 +6,7 @@ References:
 - discrete momentum conservation on a periodic box (the conservative convection form and the
   Galerkin test function w = const): ρ d/dt ∫ u dV = ∫ f dV exactly, so the grains receive −∫ f;
 - steady periodic cell: F = G |Ω| (the whole driving force is carried by the obstacle);
-- the P1 interpolant of α integrates to the exact V_solid of the profile (vansfem.ibm).
+- the P1 interpolant of α integrates to the exact V_solid of the profile (vansfem.ibm.indicator).
 """
 
 import json
@@ -90,8 +90,8 @@ def test_bad_input_is_rejected_before_assembly():
     from dolfinx import mesh
     from mpi4py import MPI
 
-    from vansfem.ibm import InterfaceModel
-    from vansfem.ibm_flow import IBMFlow
+    from vansfem.ibm.fluid import IBMFlow
+    from vansfem.ibm.indicator import InterfaceModel
 
     msh = mesh.create_unit_square(MPI.COMM_SELF, 4, 4)
     ok = {"rho": 1.0, "eta": 1.0, "interface": InterfaceModel.ro(0.1), "dt": 0.1}

@@ -117,8 +117,8 @@ def test_bad_input_is_rejected():
     from dolfinx import mesh
     from mpi4py import MPI
 
-    from vansfem.ibm import InterfaceModel
-    from vansfem.ibm_flow import IBMFlow
+    from vansfem.ibm.fluid import IBMFlow
+    from vansfem.ibm.indicator import InterfaceModel
 
     msh = mesh.create_unit_square(MPI.COMM_SELF, 4, 4)
     ok = {"rho": 1.0, "eta": 1.0, "interface": InterfaceModel.ro(0.1), "dt": 0.1}

@@ -11,7 +11,7 @@ import pytest
 from dolfinx import fem, mesh
 from mpi4py import MPI
 
-from vansfem.scene import (
+from vansfem.runs.scene import (
     FluidParameters,
     GeometryParameters,
     Scene,
@@ -86,7 +86,7 @@ def test_penalty_number_sets_the_fluid_step_and_check_prints_the_cost():
     # without Λ, Δt_f = time.fluid_step √(H_i/g) and Λ follows from it
     assert si["dt_fluid"] == pytest.approx(0.02 * math.sqrt(si["H_i"] / 9.81), rel=1e-12)
     assert si["penalty_number"] == pytest.approx(si["rho_f"] * si["dx"] ** 2 / (si["eta"] * si["dt_fluid"]))
-    cmd = [sys.executable, "-m", "vansfem.cli", "check", str(ROOT / "scenes" / "ibm_full.toml")]
+    cmd = [sys.executable, "-m", "vansfem.runs.cli", "check", str(ROOT / "scenes" / "ibm_full.toml")]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "IBM cost estimate" in proc.stdout and "960 x 256 x 100" in proc.stdout

@@ -1,4 +1,4 @@
-"""vansfem.ibm: the indicator α, its combination, the rigid velocity and the grain weights.
+"""vansfem.ibm.indicator: the indicator α, its combination, the rigid velocity and the grain weights.
 
 References: the profile definition of seed §1.2 (α(d/2 + l_c − σ) = ½, width 2σ; R_o: l_c = σ,
 R_i: l_c = 0) and its exact volume 4π/3 r_½³ + 4π r_½ σ² (1 − 8/π²) (docs/ibm.md, derived by
@@ -10,7 +10,13 @@ import math
 import numpy as np
 import pytest
 
-from vansfem.ibm import GrainIndicator, InterfaceModel, alpha_profile, solid_fraction_ratio, solid_volume
+from vansfem.ibm.indicator import (
+    GrainIndicator,
+    InterfaceModel,
+    alpha_profile,
+    solid_fraction_ratio,
+    solid_volume,
+)
 
 
 def brute_force(pts, x, radius, v, omega, model, box=None, combine="sum"):

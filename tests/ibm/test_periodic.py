@@ -1,4 +1,4 @@
-"""vansfem.periodic: the prolongation P and the reduced system PᵀAP x_r = Pᵀb.
+"""vansfem.vans.periodic: the prolongation P and the reduced system PᵀAP x_r = Pᵀb.
 
 Analytic references:
 - plane Poiseuille flow driven by a body force G between walls y = 0, 1 (periodic in x and z):
@@ -72,7 +72,7 @@ def test_non_periodic_mesh_is_rejected():
     from dolfinx import fem, mesh
     from mpi4py import MPI
 
-    from vansfem.periodic import PeriodicConstraint
+    from vansfem.vans.periodic import PeriodicConstraint
 
     msh = mesh.create_unit_square(MPI.COMM_WORLD, 4, 4)
     # shift the nodes on x = 1 vertically: no master at x = 0 any more

@@ -66,7 +66,7 @@ def test_region_and_path_sizes_and_size_function():
 def test_periodic_refined_mesh_carries_exact_poiseuille():
     import basix.ufl
 
-    from vansfem.periodic import PeriodicConstraint, PeriodicLinearSolver
+    from vansfem.vans.periodic import PeriodicConstraint, PeriodicLinearSolver
 
     tm = refined_box(MPI.COMM_WORLD, [0, 0], [2.0, 1.0], h_coarse=0.2,
                      refinements=[SphereRefinement((1.0, 0.5), 0.2, 0.05, shell=0.05, transition=0.2)],

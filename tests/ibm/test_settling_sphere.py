@@ -1,6 +1,6 @@
-"""vansfem.ibm_axisym: the axisymmetric penalised fluid and a sphere settling in a closed cylinder.
+"""vansfem.ibm.axisym: the axisymmetric penalised fluid and a sphere settling in a closed cylinder.
 
-References (sources in vansfem/ibm_axisym.py):
+References (sources in vansfem/ibm/axisym.py):
 - manufactured solution of the steady axisymmetric Oseen problem: P2 velocity error O(h³);
 - Haberman & Sayre (1958) wall factor K(λ = 0.1) = 1.2633 for a sphere translating on the axis of a
   long cylinder in Stokes flow, cross-checked against Faxén's series;
@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vansfem.ibm_axisym import (
+from vansfem.ibm.axisym import (
     di_felice_wall_factor,
     faxen_wall_factor,
     haberman_sayre,
@@ -66,8 +66,8 @@ def test_axisymmetric_oseen_operator_converges_third_order():
     from mpi4py import MPI
 
     from meshes.refined import refined_box
-    from vansfem.ibm import InterfaceModel
-    from vansfem.ibm_axisym import AxisymmetricSphereFlow
+    from vansfem.ibm.axisym import AxisymmetricSphereFlow
+    from vansfem.ibm.indicator import InterfaceModel
 
     comm = MPI.COMM_WORLD
     rho, eta = 10.0, 1.0              # convection as strong as viscosity: the test sees the Oseen term
@@ -105,8 +105,8 @@ def test_stokes_drag_in_a_closed_tube_approaches_haberman_sayre():
     import dolfinx_solver  # noqa: F401
     from mpi4py import MPI
 
-    from vansfem.ibm import InterfaceModel, solid_volume
-    from vansfem.ibm_axisym import AxisymmetricSphereFlow, container_mesh
+    from vansfem.ibm.axisym import AxisymmetricSphereFlow, container_mesh
+    from vansfem.ibm.indicator import InterfaceModel, solid_volume
 
     comm = MPI.COMM_WORLD
     k_ref = haberman_sayre(0.1)
@@ -168,9 +168,9 @@ def _frame_weight_ratio(d_over_dx: float, res: dict) -> float:
     import dolfinx_solver  # noqa: F401
     from mpi4py import MPI
 
-    from vansfem.ibm import InterfaceModel
-    from vansfem.ibm_axisym import SETTLING_CASE as C
-    from vansfem.ibm_axisym import container_mesh, frame_drag
+    from vansfem.ibm.axisym import SETTLING_CASE as C
+    from vansfem.ibm.axisym import container_mesh, frame_drag
+    from vansfem.ibm.indicator import InterfaceModel
 
     dx = C["d"] / d_over_dx
     tm = container_mesh(MPI.COMM_WORLD, C["d"], d_over_dx, C["radius"], C["height"], (9.2, 10.8))

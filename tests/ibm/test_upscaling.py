@@ -1,4 +1,4 @@
-"""vansfem.upscaling: Gaussian averages, the drag coefficient, the sliding window and the fits.
+"""vansfem.ibm.upscaling: Gaussian averages, the drag coefficient, the sliding window and the fits.
 
 Checks against exact properties: a symmetric Gaussian average reproduces a linear field at its centre;
 the average of a uniform field is that field; a uniform lattice of grains with drag −κΔ each gives
@@ -12,8 +12,7 @@ signatures.
 import numpy as np
 import pytest
 
-from vansfem import closures
-from vansfem.upscaling import (
+from vansfem.ibm.upscaling import (
     NodalSamples,
     compare_closure,
     deviatoric,
@@ -27,6 +26,7 @@ from vansfem.upscaling import (
     stress_averages,
     tensor_norm,
 )
+from vansfem.vans import closures
 
 
 def grid(n, L, z=1.0):

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vansfem import closures
-from vansfem import upscaling as up
-from vansfem.ibm_validation import random_sphere_packing
+from vansfem.ibm import upscaling as up
+from vansfem.ibm.validation import random_sphere_packing
+from vansfem.vans import closures
 
 HERE = Path(__file__).parent
 ROOT = HERE.parents[1]

@@ -17,10 +17,10 @@ import numpy as np
 from dolfinx import mesh
 from mpi4py import MPI
 
-from vansfem import upscaling as up
-from vansfem.ibm import InterfaceModel
-from vansfem.ibm_flow import IBMFlow
-from vansfem.ibm_validation import random_array, sheared_sphere
+from vansfem.ibm import upscaling as up
+from vansfem.ibm.fluid import IBMFlow
+from vansfem.ibm.indicator import InterfaceModel
+from vansfem.ibm.validation import random_array, sheared_sphere
 
 comm = MPI.COMM_WORLD
 EPS = np.zeros((3, 3, 3))

@@ -8,7 +8,7 @@ import dolfinx_solver  # noqa: F401
 from mpi4py import MPI
 from vans_cases import dfg_2d1
 
-from vansfem.mms import run_mms
+from vansfem.vans.mms import run_mms
 
 
 def _abort(*exc):  # an exception on one rank must not leave the other waiting forever

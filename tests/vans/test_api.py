@@ -9,10 +9,10 @@ import dolfinx_solver  # noqa: E402, F401
 from dolfinx import fem  # noqa: E402
 from mpi4py import MPI  # noqa: E402
 
-import vansfem.vans as vans  # noqa: E402
+import vansfem.vans.solver as vans  # noqa: E402
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import NoSlip, Pressure  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import NoSlip, Pressure  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 
 def test_steps_never_recompile(monkeypatch):

@@ -8,10 +8,10 @@ pytestmark = pytest.mark.fluid
 import dolfinx_solver  # noqa: E402, F401
 from mpi4py import MPI  # noqa: E402
 
-import vansfem.vans as vans  # noqa: E402
+import vansfem.vans.solver as vans  # noqa: E402
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import FreeSlip, NoSlip, Pressure, Velocity  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure, Velocity  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 WALLS = [NoSlip(k) for k in ("left", "right", "bottom", "top")]
 

@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pytest
 
-from vansfem import closures as C
+from vansfem.vans import closures as C
 
 ETA, D = 1e-3, 1e-3
 
@@ -106,7 +106,7 @@ def test_ufl_path_equals_numpy_path():
 
 
 def test_closures_never_import_dolfinx():
-    code = ("import sys, numpy as np; import vansfem.closures as c; c.drag_lacaze(np.array([0.3]), 1e-3,"
+    code = ("import sys, numpy as np; import vansfem.vans.closures as c; c.drag_lacaze(np.array([0.3]), 1e-3,"
             " 1e-3); c.drag_di_felice(0.3, 1e-3, 1e-3, 1e3, 0.01); "
             "assert 'dolfinx' not in sys.modules and 'ufl' not in sys.modules, sorted(sys.modules)")
     subprocess.run([sys.executable, "-c", code], check=True)

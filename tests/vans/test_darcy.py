@@ -15,9 +15,9 @@ import dolfinx_solver  # noqa: E402, F401
 from mpi4py import MPI  # noqa: E402
 
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import FreeSlip, Pressure, Velocity  # noqa: E402
-from vansfem.closures import drag_lacaze  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import FreeSlip, Pressure, Velocity  # noqa: E402
+from vansfem.vans.closures import drag_lacaze  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 RHO, ETA, D = 1000.0, 1e-3, 1e-3
 L, H, U = 0.2, 0.05, 1e-3

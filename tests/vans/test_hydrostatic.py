@@ -14,8 +14,8 @@ import dolfinx_solver  # noqa: E402, F401
 from mpi4py import MPI  # noqa: E402
 
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import FreeSlip, NoSlip, Pressure  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 RHO, ETA, G = 1000.0, 1e-3, 9.81
 
@@ -92,7 +92,7 @@ def test_closed_box_3d_dg0():
 
 def test_force_density_is_buoyancy_at_rest():
     # At rest the force per unit grain volume is the buoyancy −ρ_f g in both models
-    # (A: −∇p + ∇·τ with ∇p = ρ_f g; B: by definition). DESIGN.md §4.
+    # (A: −∇p + ∇·τ with ∇p = ρ_f g; B: by definition). docs/design.md §4.
     for model in ("A", "B"):
         tm = box_mesh(MPI.COMM_WORLD, [6, 6])
         s = VANSSolver(tm, [NoSlip(k) for k in ("left", "right", "bottom", "top")], rho=RHO,

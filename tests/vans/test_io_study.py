@@ -12,10 +12,10 @@ import dolfinx_solver  # noqa: E402, F401
 from mpi4py import MPI  # noqa: E402
 
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import FreeSlip, NoSlip, Pressure  # noqa: E402
-from vansfem.io import VANSWriter, reduced_pressure  # noqa: E402
 from vansfem.study import convergence_study, observed_rate  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure  # noqa: E402
+from vansfem.vans.io import VANSWriter, reduced_pressure  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 
 def test_vtx_output_and_reduced_pressure_at_rest(tmp_path):

@@ -10,9 +10,9 @@ import dolfinx_solver  # noqa: E402, F401
 from mpi4py import MPI  # noqa: E402
 
 from meshes.box import box_mesh  # noqa: E402
-from vansfem.boundary import NoSlip  # noqa: E402
-from vansfem.closures import drag_lacaze  # noqa: E402
-from vansfem.vans import VANSSolver  # noqa: E402
+from vansfem.vans.boundary import NoSlip  # noqa: E402
+from vansfem.vans.closures import drag_lacaze  # noqa: E402
+from vansfem.vans.solver import VANSSolver  # noqa: E402
 
 
 def column_step(n, solver, dim=2):

@@ -1,4 +1,4 @@
-"""Manufactured solutions (vansfem.mms): observed orders of Taylor–Hood P2–P1 for VANS model A and B.
+"""Manufactured solutions (vansfem.vans.mms): observed orders of Taylor–Hood P2–P1 for VANS model A and B.
 
 ε ∈ [0.4, 0.9] smooth and varying, β > 0 varying, ⟨v⟩_p ≠ 0, gravity, viscosity (3.2) order 3, full
 convection by Newton. Expected (Taylor–Hood, smooth data): L2(u) 3, H1(u) 2, L2(p) 2; required
@@ -11,8 +11,8 @@ pytestmark = pytest.mark.fluid
 
 import dolfinx_solver  # noqa: E402, F401
 
-from vansfem.mms import run_mms  # noqa: E402
 from vansfem.study import convergence_study  # noqa: E402
+from vansfem.vans.mms import run_mms  # noqa: E402
 
 
 def _check_space_rates(table):

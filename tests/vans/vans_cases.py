@@ -7,8 +7,8 @@ import numpy as np
 from mpi4py import MPI
 
 from meshes.dfg import dfg_channel
-from vansfem.boundary import NoSlip, Pressure, Velocity
-from vansfem.vans import VANSSolver
+from vansfem.vans.boundary import NoSlip, Pressure, Velocity
+from vansfem.vans.solver import VANSSolver
 
 # Schäfer & Turek (1996), DFG benchmark 2D-1 (Re = 20), reference values of John & Matthies (2001).
 DFG_REF = {"c_D": 5.57954, "c_L": 0.010619, "dp": 0.117520}

@@ -1,0 +1,383 @@
+"""The VANS/DEM time loop: one fluid step Δt_f, N_sub DEM sub-steps, forces exchanged both ways.
+
+One call of :meth:`VANSDEMCoupling.step` advances t^n → t^{n+1} = t^n + Δt_f:
+
+1. **Particles** (N_sub DEM steps of Δt_p = Δt_f/N_sub) under the fluid of t^n: the drag
+   β_i (ũ_i − v_i), implicit in v_i (docs/design.md §3), with ũ_i = ∫ K_i u^n dx the kernel average of the
+   fluid velocity (the transpose of the projection, so that the drag the fluid loses is exactly what
+   the particles gain); in model A the pressure force −V_i (∇p)~_i, in model B the buoyancy
+   −ρ_f V_i g and the drag coefficient β_i/ε_i (docs/design.md §4). The DEM returns the drag impulse
+   J_i = Σ_k Δt_p β_i (ũ_i − v_i^{k+1}) it applied, which defines the sub-cycle mean velocity v̄_i.
+2. **Projection** of the particles at t^{n+1}: φ^{n+1} (so ε^{n+1} = 1 − φ^{n+1} and the BDF
+   ∂ε/∂t follow the particle motion over the step, and the fluid volume is conserved), the drag
+   coefficient field B = Σ β_i K_i and B_v = Σ β_i v̄_i K_i.
+3. **Fluid** step to u^{n+1}, p^{n+1} with the drag B(⟨v⟩ − u^{n+1}) implicit in u (⟨v⟩ = B_v/B).
+
+Exchange ledger (momentum balance to round-off). Over the step the fluid loses to the drag
+Δt_f Σ_i β_i (ũ_i^{n+1} − v̄_i) while the particles received J_i = Δt_f β_i (ũ_i^n − v̄_i): the particles
+used the fluid of t^n, the fluid the fluid of t^{n+1}. The difference c_i = β_i (ũ_i^{n+1} − ũ_i^n) is
+owed to the particles and given to them as an explicit force during the next sub-cycle (a deferred
+correction: the drag is implicit on both sides, yet conservative). The ledger sums both sides from
+independent discrete quantities (FE integrals for the fluid, DEM impulses for the particles) and checks
+fluid loss = particle gain + pending correction to round-off.
+
+The pressure force of model A is lagged: the grains feel −V_i (∇p^n)~_i over the sub-cycle while the
+fluid equation holds −ε∇p^{n+1}. The split is consistent (Σ_i V_i (∇p)~_i = ∫ φ ∇p dx for any p), but
+the lag leaves an O(Δt_f) mismatch, which the ledger reports (``pressure_lag``) rather than corrects: a
+deferred correction of the pressure part feeds the incompressibility constraint back explicitly and is
+unstable (measured: the kinetic energy of a small collapse grew to 38 E_p⁰ with it); lagged, the
+coupling is stable. Model B has no pressure exchange (buoyancy −ρ_f V_i g).
+
+``exchange="explicit"`` instead gives the fluid the grains' own drag Σ_i K_i β_i (v̄_i − ũ_i^n),
+with the fluid velocity of t^n (no implicit drag in u): the drag needs no pending term, but the scheme
+is only stable while Δt_f B/(ρ_f ε) is below about one (St → 0 needs the semi-implicit exchange).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+import warnings
+from dataclasses import dataclass, field
+from typing import Any
+
+import dolfinx_solver  # noqa: F401  (must precede dolfinx / petsc4py)
+import numpy as np
+import ufl
+from dolfinx import fem
+from mpi4py import MPI
+
+from dem.simulation import Simulation, SimulationUnstable
+from vansfem.coupling.projection import Projector
+from vansfem.vans.closures import ClosureRangeWarning, DragLaw, reynolds_particle
+from vansfem.vans.solver import VANSSolver
+
+__all__ = ["CouplingStabilityWarning", "CouplingUnstable", "ExchangeLedger", "VANSDEMCoupling"]
+
+STABILITY_FACTOR = 0.25
+"""Δt_f ≤ 0.25 min_i τ_i (τ_i = m_i/β_i): the stability bound measured on hindered settling at φ = 0.5,
+ξ = 3 (stable and within 1 % of the analytic velocity at 0.25 τ, oscillating at 0.5 τ; docs/coupling.md)."""
+
+PHI_PACKING_LIMIT = 0.74
+"""Densest packing of equal spheres (Kepler): a projected φ above it means the run has gone wrong."""
+
+
+class CouplingStabilityWarning(UserWarning):
+    """The fluid step exceeds the measured stability bound of the coupling."""
+
+
+class CouplingUnstable(RuntimeError):
+    """The coupled run left the physical range (NaN, φ above packing, DEM instability)."""
+
+
+@dataclass
+class ExchangeLedger:
+    """Cumulative momentum exchanged between fluid and particles [N s] (per the 3D slab in 2D).
+
+    Attributes:
+        fluid_loss: Σ over steps of the momentum the fluid gave to the particles (FE integrals).
+        particle_gain: Σ over steps of the momentum the particles received (DEM impulses).
+        pending: the correction owed to the particles, applied during the next sub-cycle.
+        pressure_fluid: Σ Δt_f ∫ −φ ∇p^{n+1} dx: the pressure share the fluid equation gives up (model A).
+        pressure_particles: Σ Δt_f Σ_i −V_i (∇p^n)~_i: what the grains received (lagged by one step).
+    """
+
+    fluid_loss: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    particle_gain: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    pending: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    pressure_fluid: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    pressure_particles: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    resolved: int = 3
+
+    @property
+    def residual(self) -> np.ndarray:
+        """fluid_loss − particle_gain − pending on the resolved axes: zero to round-off.
+
+        In the 2D spanwise-averaged mode only x and y are resolved: the averaged fluid has no spanwise
+        velocity, and the spanwise drag on the grains goes to the unresolved spanwise flow.
+        """
+        r = self.fluid_loss - self.particle_gain - self.pending
+        return r[: self.resolved]
+
+    @property
+    def scale(self) -> float:
+        """A magnitude to judge the residual against (max of the absolute sums)."""
+        k = self.resolved
+        return float(max(np.abs(self.fluid_loss[:k]).max(), np.abs(self.particle_gain[:k]).max(), 1e-300))
+
+    @property
+    def pressure_lag(self) -> np.ndarray:
+        """pressure_fluid − pressure_particles on the resolved axes: the O(Δt_f) lag of model A."""
+        return (self.pressure_fluid - self.pressure_particles)[: self.resolved]
+
+
+class VANSDEMCoupling:
+    """Advance a DEM simulation and a VANS solver together (see the module docstring).
+
+    Args:
+        sim: the DEM (gravity set in it; the fluid forces come in through ``set_external``).
+        solver: the VANS solver; its particle fields must live in the projector's space.
+        projector: particles → mesh (its space DG0 is what makes the ledger exact).
+        drag: the drag closure β(φ) (3.1).
+        rho_f: fluid density ρ_f [kg/m³].
+        eta: fluid viscosity η [Pa s].
+        n_sub: DEM sub-steps per fluid step, ≥ 1.
+        reynolds_correction: multiply β_i by (1 + Re_p/60) of (3.1) with the particle's own slip.
+        deps_dt: keep ∂ε/∂t (and the ε history of ∂(εu)/∂t); False freezes ε within each step, which
+            violates the fluid volume balance by ∫∂ε/∂t dx (measured by the mass residual).
+        exchange: "semi-implicit" (default, implicit drag in u, deferred correction) or "explicit".
+        phi_max: stop when the projected φ exceeds it (default: densest packing 0.74).
+
+    Raises:
+        ValueError: inconsistent arguments, before any step.
+    """
+
+    def __init__(self, sim: Simulation, solver: VANSSolver, projector: Projector, drag: DragLaw,
+                 *, rho_f: float, eta: float, n_sub: int, reynolds_correction: bool = False,
+                 deps_dt: bool = True, exchange: str = "semi-implicit", repayment: float = 0.2,
+                 phi_max: float = PHI_PACKING_LIMIT) -> None:
+        if not (isinstance(n_sub, int | np.integer) and n_sub >= 1):
+            raise ValueError(f"n_sub = {n_sub!r}: allowed an integer >= 1")
+        if exchange not in ("semi-implicit", "explicit"):
+            raise ValueError(f"exchange = {exchange!r}: allowed 'semi-implicit' or 'explicit'")
+        if not (rho_f > 0 and eta > 0):
+            raise ValueError(f"rho_f = {rho_f}, eta = {eta}: both must be > 0")
+        if not 0 < repayment <= 1:
+            raise ValueError(f"repayment = {repayment}: allowed (0, 1]")
+        if not 0 < phi_max <= 1:
+            raise ValueError(f"phi_max = {phi_max}: allowed (0, 1]")
+        if projector.mesh is not solver.mesh:
+            raise ValueError("the projector and the solver must share one mesh")
+        if solver.E.element.signature != projector.V.element.signature:
+            raise ValueError("the solver's particle fields (particle_element) must be in the "
+                             f"projector's space {projector.space}")
+        self.sim, self.solver, self.projector, self.drag = sim, solver, projector, drag
+        self.rho_f, self.eta = float(rho_f), float(eta)
+        self.n_sub = int(n_sub)
+        self.reynolds_correction = reynolds_correction
+        self.deps_dt = deps_dt
+        self.exchange = exchange
+        self.phi_max = phi_max
+        self.repayment = float(repayment)
+        self._warned = False
+        self._warned_re = False
+        self.model = solver.model
+        self.gdim = solver.mesh.geometry.dim
+        self.depth = projector.spanwise_depth if projector.spanwise_depth is not None else 1.0
+        self.ledger = ExchangeLedger(resolved=self.gdim)
+        self.timings: dict[str, float] = dict.fromkeys(
+            ("dem", "projection", "fluid_assembly", "fluid_solve", "interpolation", "other"), 0.0)
+        self.n_steps = 0
+        g = np.asarray(sim.gravity, dtype=float)
+        self._g = g
+        n = sim.n_particles
+        self._u_tilde = np.zeros((n, 3))      # ũ_i of the fluid the next sub-cycle uses
+        self._gp_tilde = np.zeros((n, 3))     # (∇p)~_i likewise
+        self._debt = np.zeros((n, 3))         # momentum owed to each particle [N s]
+        self._beta_i = np.zeros(n)
+        # FE integrals of the fluid side of the ledger (per unit depth in 2D, hence × depth)
+        msh = solver.mesh
+        self._e = [fem.Constant(msh, np.eye(self.gdim)[k]) for k in range(self.gdim)]
+        beta_t = solver.coefficients.beta if self.model == "A" else solver.coefficients.beta / solver.eps
+        self._drag_forms = [fem.form(ufl.inner(beta_t * (solver.u - solver.vp), e) * ufl.dx)
+                            for e in self._e]
+        self._pressure_forms = [fem.form(-(1.0 - solver.eps) * ufl.inner(ufl.grad(solver.p), e)
+                                         * ufl.dx) for e in self._e]
+        Vg = fem.functionspace(msh, ("DG", 0, (self.gdim,)))
+        self._grad_p = fem.Function(Vg, name="grad_p")   # ∇p of P1 p is exact in DG0
+        self._grad_p_expr = fem.Expression(ufl.grad(solver.p), Vg.element.interpolation_points)
+        self._force_forms = [fem.form(ufl.inner(solver.force, e) * ufl.dx) for e in self._e]
+        self._explicit = exchange == "explicit"
+        # the DG0 vector fields are stored block by block in the scalar dof order (checked, since the
+        # exchange relies on it to write B_v/B into ⟨v⟩_p)
+        if projector.space != "DG0":
+            raise ValueError("the coupling needs the projector's DG0 space (exact exchange ledger)")
+        probe = np.arange(projector.vp.x.array.size, dtype=float)
+        projector.vp.x.array[:] = probe
+        if not np.array_equal(projector.rows(projector.vp), probe.reshape(-1, self.gdim)):
+            raise ValueError("the projector's DG0 vector dofs are not stored in scalar-dof order")
+        projector.vp.x.array[:] = 0.0
+
+    # -- helpers ------------------------------------------------------------------------------------
+    def _integral(self, forms: list) -> np.ndarray:
+        out = np.zeros(3)
+        for k, f in enumerate(forms):
+            out[k] = self.solver.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
+        return out * self.depth
+
+    def _pad(self, a: np.ndarray) -> np.ndarray:
+        if a.shape[1] == 3:
+            return a
+        out = np.zeros((a.shape[0], 3))
+        out[:, : a.shape[1]] = a
+        return out
+
+    def _particle_coefficients(self, phi_i: np.ndarray, slip: np.ndarray | None) -> np.ndarray:
+        """β_i [kg/s] with F_i = β_i (u − v_i): (3.1) per grain, β_i = V_i β(φ_i)/φ_i."""
+        state = self.sim.state
+        d_i = 2.0 * state.radius
+        d_ref = float(d_i.mean())
+        phi_c = np.clip(phi_i, 1e-12, None)
+        # (3.1) is written for one diameter d; at φ → 0 it is Stokes' 3πηd, so each grain uses its own
+        # d_i: V_i β(φ)/φ ∝ d_i³/d² → scale by (d_ref/d_i)².
+        beta = self.drag(phi_c, self.eta, d_ref) / phi_c * state.volume * (d_ref / d_i) ** 2
+        if self.reynolds_correction and slip is not None:
+            re_p = reynolds_particle(phi_i, np.linalg.norm(slip, axis=1), d_ref, self.rho_f, self.eta)
+            if not self._warned_re and float(re_p.max()) > 1.0:
+                self._warned_re = True
+                warnings.warn(f"Re_p = {float(re_p.max()):.3g} > 1: outside the range of (3.1)'s linear "
+                              "correction (seed §3.1)", ClosureRangeWarning, stacklevel=3)
+            beta = beta * (1.0 + re_p / 60.0)
+        if self.model == "B":
+            beta = beta / (1.0 - phi_i)
+        return beta
+
+    def _phi_at_particles(self) -> np.ndarray:
+        """φ_i: the kernel average of the last projected φ at each grain [-]."""
+        return self.projector.kernel_average(self.projector.rows(self.projector.phi))[:, 0]
+
+    def _fluid_at_particles(self) -> tuple[np.ndarray, np.ndarray]:
+        """(ũ_i, (∇p)~_i) of the current fluid, as kernel averages (transpose of the projection)."""
+        t0 = time.perf_counter()
+        u_t = self._pad(self.projector.kernel_average(self.solver.u))
+        self._grad_p.interpolate(self._grad_p_expr)
+        gp_t = self._pad(self.projector.kernel_average(self._grad_p))
+        self.timings["interpolation"] += time.perf_counter() - t0
+        return u_t, gp_t
+
+    def _project(self, v_mean: np.ndarray, beta_i: np.ndarray):
+        t0 = time.perf_counter()
+        st = self.sim.state
+        fields = self.projector.project(st.x, st.radius, v=v_mean, drag_coefficient=beta_i)
+        self.timings["projection"] += time.perf_counter() - t0
+        rep = fields.report
+        if not np.isfinite(rep.phi_peak) or rep.phi_peak > self.phi_max:
+            raise CouplingUnstable(
+                f"projected solid fraction {rep.phi_peak:.4f} at {np.round(rep.phi_peak_location, 6)} "
+                f"exceeds phi_max = {self.phi_max} (the densest packing): stopping")
+        return fields
+
+    def _set_fluid_fields(self, fields) -> None:
+        s = self.solver
+        phi = fields.phi.x.array
+        s.eps.x.array[:] = 1.0 - phi
+        B = fields.beta.x.array
+        Bv = fields.beta_v.x.array.reshape(-1, self.gdim)
+        vp = np.zeros_like(Bv)
+        np.divide(Bv, B[:, None], out=vp, where=B[:, None] > 0)
+        # model B: the solver divides β by ε; the projected B already holds β_i/ε_i
+        s.beta.x.array[:] = B if self.model == "A" else B * s.eps.x.array
+        s.vp.x.array[:] = vp.ravel()
+        if not self.deps_dt:
+            s.eps_n.x.array[:] = s.eps.x.array
+            s.eps_nm1.x.array[:] = s.eps.x.array
+        s.fields_updated(eps=True, beta=True, vp=True, force=False)
+
+    # -- the time loop ------------------------------------------------------------------------------
+    def initialise(self, steady: bool = True) -> None:
+        """Project the particles at rest, set ε⁰, and (steady=True) solve for the fluid at rest.
+
+        With the particles at rest the steady solution is hydrostatic: the grains then start under
+        their buoyant weight rather than their full weight.
+        """
+        st = self.sim.state
+        zero = np.zeros_like(st.v)
+        fields = self._project(zero, np.ones(self.sim.n_particles))
+        phi_i = self._phi_at_particles()
+        self._beta_i = self._particle_coefficients(phi_i, None)
+        fields = self._project(st.v, self._beta_i)
+        self._set_fluid_fields(fields)
+        self.solver.initialise(eps=self.solver.eps, t=self.sim.time)
+        if steady:
+            info = self.solver.solve_steady()
+            self.timings["fluid_assembly"] += info.assemble_time
+            self.timings["fluid_solve"] += info.solve_time
+            self.solver.initialise(u=self.solver.u, eps=self.solver.eps, p=self.solver.p,
+                                   t=self.sim.time)
+        self._u_tilde, self._gp_tilde = self._fluid_at_particles()
+
+    def _pressure_force(self) -> np.ndarray:
+        """−V_i (∇p^n)~_i (model A) or the buoyancy −ρ_f V_i g (model B) [N]."""
+        st = self.sim.state
+        if self.model == "A":
+            return -st.volume[:, None] * self._gp_tilde
+        return -self.rho_f * st.volume[:, None] * self._g[None, :]
+
+    def step(self, dt_fluid: float) -> dict[str, Any]:
+        """Advance the fluid and the particles by Δt_f [s]; return a summary of the step."""
+        if not (dt_fluid > 0 and math.isfinite(dt_fluid)):
+            raise ValueError(f"dt_fluid = {dt_fluid}: allowed a finite value > 0 [s]")
+        sim, solver = self.sim, self.solver
+        dt_p = dt_fluid / self.n_sub
+        if abs(sim.dt - dt_p) > 1e-12 * dt_p:
+            sim.dt = dt_p
+        # 1. the DEM sub-cycle under the fluid of t^n
+        st = sim.state
+        phi_i = self._phi_at_particles()
+        slip = self._u_tilde - st.v
+        beta_i = self._particle_coefficients(phi_i, slip)
+        if not self._warned:
+            tau_min = float(np.min(st.mass / np.maximum(beta_i, 1e-300)))
+            if dt_fluid > STABILITY_FACTOR * tau_min:
+                self._warned = True
+                warnings.warn(f"dt_fluid = {dt_fluid:.4g} s exceeds the coupling's stability bound "
+                              f"{STABILITY_FACTOR} min tau_p = {STABILITY_FACTOR * tau_min:.4g} s: expect "
+                              "oscillations; reduce the fluid step", CouplingStabilityWarning, stacklevel=2)
+        pressure_force = self._pressure_force()
+        payment = self.repayment * self._debt                # paid over this sub-cycle [N s]
+        self._debt -= payment
+        force = pressure_force + payment / dt_fluid
+        t0 = time.perf_counter()
+        sim.set_external(force=force, drag_coefficient=beta_i, drag_velocity=self._u_tilde)
+        try:
+            sim.step(self.n_sub)
+        except SimulationUnstable as err:
+            raise CouplingUnstable(f"DEM sub-cycle at t = {sim.time:.6g} s: {err}") from err
+        self.timings["dem"] += time.perf_counter() - t0
+        impulse = sim.drag_impulse()                         # J_i [N s]
+        gained = impulse.sum(axis=0) + payment.sum(axis=0)
+        v_mean = np.where(beta_i[:, None] > 0,
+                          self._u_tilde - impulse / (np.maximum(beta_i, 1e-300)[:, None] * dt_fluid),
+                          st.v)
+        # 2. the particles at t^{n+1} on the mesh
+        # explicit exchange: project the relative velocity, so that B_v = Σ_i K_i β_i (v̄_i − ũ_i^n) is
+        # exactly minus the drag impulse rate the grains received, spread with the new kernel
+        fields = self._project(v_mean - self._u_tilde if self._explicit else v_mean, beta_i)
+        self._set_fluid_fields(fields)
+        if self._explicit:
+            self._explicit_force(fields)
+        # 3. the fluid step
+        info = solver.step(dt_fluid)
+        self.timings["fluid_assembly"] += info.assemble_time
+        self.timings["fluid_solve"] += info.solve_time
+        u_new, gp_new = self._fluid_at_particles()
+        if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(gp_new))):
+            raise CouplingUnstable(f"non-finite fluid velocity or pressure at t = {solver.t:.6g} s")
+        # 4. the ledger and the correction owed to the particles
+        t0 = time.perf_counter()
+        loss = dt_fluid * (self._integral(self._drag_forms) - self._integral(self._force_forms))
+        if not self._explicit:
+            self._debt += dt_fluid * beta_i[:, None] * (u_new - self._u_tilde)
+        if self.model == "A":
+            self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
+            self.ledger.pressure_particles += dt_fluid * pressure_force.sum(axis=0)
+        self.ledger.fluid_loss += loss
+        self.ledger.particle_gain += gained
+        self.ledger.pending = self._debt.sum(axis=0)
+        self._u_tilde, self._gp_tilde = u_new, gp_new
+        self._beta_i = beta_i
+        self.n_steps += 1
+        self.timings["other"] += time.perf_counter() - t0
+        return {"t": solver.t, "mass_residual": info.mass.residual,
+                "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
+                "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
+
+    def _explicit_force(self, fields) -> None:
+        """Explicit drag: the fluid gets f = Σ_i K_i β_i (v̄_i − ũ_i^n) (B_v of the relative velocity), no β.
+
+        Its integral is Σ_i β_i (v̄_i − ũ_i^n) = −Σ_i J_i/Δt_f: exactly the drag impulse the grains received.
+        """
+        s = self.solver
+        s.force.x.array[:] = fields.beta_v.x.array
+        s.beta.x.array[:] = 0.0
+        s.fields_updated(eps=False, beta=True, vp=False, force=True)

@@ -1,0 +1,627 @@
+"""The fluid of the IBM/DEM microscale model: Navier–Stokes on Taylor–Hood with the penalised forcing.
+
+Equations (seed (1.1)–(1.3), ε ≡ 1, viscosity η, density ρ), written as implemented:
+
+    ρ (∂u/∂t + ∇·(u ⊗ u*)) − ∇·(2η D(u)) + ∇p = ρ g + G + f,     ∇·u = 0,
+    f = (ρ/τ) (m_h − α_h u),     m_h = I_h(α ū),
+
+with D(u) the symmetric gradient, G an imposed mean pressure gradient (−∇⟨p⟩, a body force that is
+*not* part of the grains' buoyancy), α_h = I_h(α) and m_h the P1 interpolants of the indicator and of
+α times the α-weighted rigid velocity (vansfem.ibm.indicator), and τ the penalty time: τ = Δt_f (default) is
+(1.3) taken implicitly in u. ∂u/∂t is BDF1 or BDF2 and u* = u^n (BDF1) or 2u^n − u^{n−1} (BDF2) —
+an Oseen linearisation in conservative form (the discrete fluid momentum on a periodic box changes only
+through f and the body force, so the fluid–grain force balance is exact), one linear solve per step;
+``inertia=False`` drops the convection (unsteady Stokes).
+`solve_steady` solves the steady penalised Stokes problem (a Brinkman problem inside the grains), used
+for the validation against Hasimoto / Zick & Homsy.
+``scheme="fractional"`` replaces the monolithic step by a rotational incremental pressure correction
+(Guermond, Minev & Shen 2006) with the same forcing, convection and BDF (docs/ibm.md §3); its PETSc
+set-up lives in vansfem.ibm.fractional.
+
+The penalty (ρ/τ) α is the VANS implicit drag β(⟨v⟩_p − u) with β = ρα/τ, ⟨v⟩_p = ū and ε = 1 — the
+fluid solve of vansfem.vans.solver could be reused here once it accepts a P1 β, a P1 source β⟨v⟩_p and the
+periodic reduction of vansfem.vans.periodic (docs/ibm.md).
+
+Hydrodynamic force and torque on grain j (seed (1.4)–(1.5)), discretely and exactly additive over the
+grains: with c = α/Σ_k α_k (the cap of the combination) and the P1 nodal weights a_j(v) = c α_j(v),
+
+    f_j = (ρ/τ) (I_h(a_j V_j) − I_h(a_j) u),  Σ_j f_j = f,
+    ∫ f_j dV = (ρ/τ) Σ_v a_j(v) [M_v V_j(x_v) − g_v],      g_v = ∫ φ_v u dV, M_v = ∫ φ_v dV,
+    ∫_{V_j} u dV := ∫ I_h(a_j) u dV = Σ_v a_j(v) g_v,
+    F_j = ρ d/dt ∫_{V_j} u dV − ∫ f_j dV − ρ V_j^α g,     V_j^α = Σ_v a_j(v) M_v,
+    T_j = ρ d/dt ∫_{V_j} r × u dV − ∫ r × f_j dV,          r = x − x_j,
+
+with d/dt a backward difference over the fluid step (the α of step n at the positions of step n).
+The vertex moments ∫ φ_v x dV and ∫ φ_v x × u dV make the torque integrals exact as well.
+"""
+
+from __future__ import annotations
+
+import basix.ufl
+import dolfinx_solver  # noqa: F401  (must precede dolfinx/petsc4py)
+import numpy as np
+import ufl
+from dolfinx import fem, la, mesh
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from vansfem.ibm.fractional import SUBPROBLEMS, ReducedKrylovSolver, fractional_options, rigid_body_modes
+from vansfem.ibm.indicator import GrainIndicator, InterfaceModel
+from vansfem.vans.periodic import PeriodicConstraint, PeriodicLinearSolver
+
+__all__ = ["IBMFlow"]
+
+
+def _pos(name: str, value: float) -> float:
+    if not (np.isfinite(value) and value > 0):
+        raise ValueError(f"{name} = {value!r} is out of range: allowed (0, inf)")
+    return float(value)
+
+
+class IBMFlow:
+    """Penalised Navier–Stokes / Stokes on Taylor–Hood P2–P1 with immersed grains.
+
+    Args:
+        msh: the mesh (2D: grains are discs in (x, y); 3D: spheres).
+        rho: fluid density ρ [kg/m³].
+        eta: dynamic viscosity η [Pa s].
+        interface: the α profile (σ, l_c).
+        dt: fluid time step Δt_f [s].
+        lower, upper: corners of the box [m] (for periodic axes and periodic images of grains).
+        periodic: periodic axes (default none).
+        noslip: facet indices (entities of dimension tdim − 1) with u = 0.
+        velocity_bcs: list of (facets, (gdim,) velocity) with a prescribed uniform velocity.
+        gravity: g [m/s²] (gdim,).
+        pressure_gradient: G [Pa/m], a uniform body force −∇⟨p⟩ (gdim,).
+        inertia: keep ρ (u*·∇)u.
+        bdf: 1 or 2.
+        penalty_time: τ [s] (default Δt_f).
+        combine: "sum" or "union" (vansfem.ibm.indicator).
+        petsc_options: monolithic: options of the solve (default MUMPS LU); fractional: a dict of
+            option dicts per sub-problem, {"velocity", "pressure", "divergence", "steady"}, each
+            overriding `vansfem.ibm.fractional.fractional_options` ("steady": the monolithic
+            `solve_steady`).
+        prefix: options prefix.
+        scheme: "monolithic" (one Taylor–Hood saddle-point solve per step) or "fractional" (the
+            rotational incremental pressure correction, docs/ibm.md §3: P2 velocity step, P1 increment,
+            P1 projection of ∇·ũ; the diagnostics read the velocity-step field ũ).
+        pressure_update: fractional: "rotational" (pⁿ⁺¹ = pⁿ + φ − 2η Π∇·ũ) or "standard" (pⁿ + φ).
+        convection: fractional with inertia: "implicit" (Oseen, as the monolithic step) or "explicit"
+            (extrapolated, on the right-hand side: a symmetric velocity operator).
+    """
+
+    def __init__(self, msh: mesh.Mesh, rho: float, eta: float, interface: InterfaceModel, dt: float,
+                 lower=None, upper=None, periodic=None, noslip=None, velocity_bcs=(),
+                 gravity=None, pressure_gradient=None, inertia: bool = True, bdf: int = 2,
+                 penalty_time: float | None = None, combine: str = "sum",
+                 petsc_options: dict | None = None, prefix: str = "ibm_", scheme: str = "monolithic",
+                 pressure_update: str = "rotational", convection: str = "implicit") -> None:
+        if scheme not in ("monolithic", "fractional"):
+            raise ValueError(f"scheme = {scheme!r} is out of range: allowed 'monolithic' or 'fractional'")
+        if pressure_update not in ("rotational", "standard"):
+            raise ValueError(f"pressure_update = {pressure_update!r} is out of range: allowed "
+                             "'rotational' or 'standard'")
+        if convection not in ("implicit", "explicit") or (convection == "explicit"
+                                                          and scheme != "fractional"):
+            raise ValueError(f"convection = {convection!r} is out of range: allowed 'implicit', or "
+                             "'explicit' with scheme='fractional'")
+        self.scheme = scheme
+        self.pressure_update = pressure_update
+        self.convection = convection
+        self.rho = _pos("rho", rho)
+        self.eta = _pos("eta", eta)
+        self.dt = _pos("dt", dt)
+        self.tau = self.dt if penalty_time is None else _pos("penalty_time", penalty_time)
+        if bdf not in (1, 2):
+            raise ValueError(f"bdf = {bdf!r} is out of range: allowed 1 or 2")
+        self.bdf = bdf
+        self.inertia = bool(inertia)
+        self.msh = msh
+        comm = msh.comm
+        self.comm = comm
+        gdim = msh.geometry.dim
+        self.gdim = gdim
+        tdim = msh.topology.dim
+        xg = msh.geometry.x
+        lo_box = np.array(xg.min(axis=0) if xg.shape[0] else np.full(3, np.inf), dtype=float)
+        hi_box = np.array(xg.max(axis=0) if xg.shape[0] else np.full(3, -np.inf), dtype=float)
+        comm.Allreduce(MPI.IN_PLACE, lo_box, op=MPI.MIN)
+        comm.Allreduce(MPI.IN_PLACE, hi_box, op=MPI.MAX)
+        lower = lo_box if lower is None else np.concatenate([np.asarray(lower, float),
+                                                            np.zeros(3)])[:3]
+        upper = hi_box if upper is None else np.concatenate([np.asarray(upper, float), np.ones(3)])[:3]
+        periodic = tuple(bool(p) for p in (periodic or ()))
+        periodic = (periodic + (False, False, False))[:3]
+        if gdim == 2 and periodic[2]:
+            raise ValueError("periodic = (.., .., True) is out of range for a 2D mesh: z is not an axis")
+        self.lower, self.upper, self.periodic = np.asarray(lower, float), np.asarray(upper, float), periodic
+        g = np.zeros(gdim) if gravity is None else np.asarray(gravity, float).reshape(-1)
+        G = np.zeros(gdim) if pressure_gradient is None else np.asarray(pressure_gradient, float).reshape(-1)
+        if g.shape[0] != gdim or G.shape[0] != gdim:
+            raise ValueError(f"gravity = {g} and pressure_gradient = {G} must have {gdim} components")
+        self.g, self.G = g, G
+        self.interface = interface
+
+        cell = msh.basix_cell()
+        P2 = basix.ufl.element("Lagrange", cell, 2, shape=(gdim,))
+        P1 = basix.ufl.element("Lagrange", cell, 1)
+        self.W = fem.functionspace(msh, basix.ufl.mixed_element([P2, P1]))
+        self.V, self._v_map = self.W.sub(0).collapse()
+        self.Q, self._q_map = self.W.sub(1).collapse()
+        self.S1 = fem.functionspace(msh, ("Lagrange", 1))               # α
+        self.V1 = fem.functionspace(msh, ("Lagrange", 1, (gdim,)))      # m = α ū
+        pts = self.S1.tabulate_dof_coordinates()
+        if not np.array_equal(pts, self.V1.tabulate_dof_coordinates()):
+            raise RuntimeError("scalar and vector P1 spaces do not share their node numbering")
+        self._n1_owned = self.S1.dofmap.index_map.size_local
+        self._owned1 = np.arange(pts.shape[0]) < self._n1_owned
+        self.indicator = GrainIndicator(pts, interface, self.lower, self.upper, periodic, combine)
+
+        self.alpha = fem.Function(self.S1, name="alpha")
+        self.momentum = fem.Function(self.V1, name="alpha_ubar")
+        self.w = fem.Function(self.W)             # (u, p) at t^{n+1}
+        self.u_n = fem.Function(self.V)
+        self.u_nm1 = fem.Function(self.V)
+        self._steps = 0
+
+        # boundary conditions
+        fdim = tdim - 1
+        msh.topology.create_connectivity(fdim, tdim)
+        self.bcs = []
+        self._zero = fem.Function(self.V)
+        if noslip is not None and comm.allreduce(len(noslip)) > 0:
+            dofs = fem.locate_dofs_topological((self.W.sub(0), self.V), fdim, np.asarray(noslip, np.int32))
+            self.bcs.append(fem.dirichletbc(self._zero, dofs, self.W.sub(0)))
+        self._bc_funcs = []
+        self._bc_facets = [] if noslip is None else [np.asarray(noslip, np.int32)]
+        for facets, value in velocity_bcs:
+            val = np.asarray(value, float).reshape(-1)
+            if val.shape[0] != gdim:
+                raise ValueError(f"velocity_bcs value = {val} must have {gdim} components")
+            f = fem.Function(self.V)
+            f.interpolate(lambda x, val=val: np.tile(val[:, None], (1, x.shape[1])))
+            self._bc_funcs.append(f)
+            self._bc_facets.append(np.asarray(facets, np.int32))
+            dofs = fem.locate_dofs_topological((self.W.sub(0), self.V), fdim, np.asarray(facets, np.int32))
+            self.bcs.append(fem.dirichletbc(f, dofs, self.W.sub(0)))
+        has_dirichlet = comm.allreduce(sum(len(b.dof_indices()[0]) for b in self.bcs)) > 0
+        # the fractional scheme needs the mixed-space constraint only for `solve_steady` (built there)
+        self.constraint = (PeriodicConstraint(self.W, self.lower, self.upper, periodic)
+                           if any(periodic) and scheme == "monolithic" else None)
+
+        # forms
+        u, p = ufl.TrialFunctions(self.W)
+        v, q = ufl.TestFunctions(self.W)
+        lam = fem.Constant(msh, PETSc.ScalarType(self.rho / self.tau))
+        self._lam = lam
+        body = fem.Constant(msh, PETSc.ScalarType(tuple(self.rho * g + G)))
+        self._body = body
+        D = ufl.sym
+        a_st = (2 * self.eta * ufl.inner(D(ufl.grad(u)), D(ufl.grad(v))) - p * ufl.div(v)
+                - q * ufl.div(u) + lam * self.alpha * ufl.inner(u, v)) * ufl.dx
+        L_st = (ufl.inner(body, v) + lam * ufl.inner(self.momentum, v)) * ufl.dx
+        self._c0 = fem.Constant(msh, PETSc.ScalarType(1.0))
+        self._c1 = fem.Constant(msh, PETSc.ScalarType(1.0))
+        self._c2 = fem.Constant(msh, PETSc.ScalarType(0.0))
+        rdt = self.rho / self.dt
+        u_star = self._c1 * self.u_n + self._c2 * self.u_nm1    # BDF history (also the extrapolation)
+        a_tr = a_st + rdt * self._c0 * ufl.inner(u, v) * ufl.dx
+        L_tr = L_st + rdt * ufl.inner(u_star, v) * ufl.dx
+        if self.inertia:
+            self._e1 = fem.Constant(msh, PETSc.ScalarType(1.0))
+            self._e2 = fem.Constant(msh, PETSc.ScalarType(0.0))
+            u_adv = self._e1 * self.u_n + self._e2 * self.u_nm1
+            # conservative form ∇·(u ⊗ u*): tested with a constant it vanishes on a periodic box, so the
+            # discrete fluid momentum changes only through the forcing and the body force (exact balance)
+            a_tr += -self.rho * ufl.inner(ufl.outer(u, u_adv), ufl.grad(v)) * ufl.dx
+        # pressure null space when no traction boundary exists (closed or periodic)
+        n = (self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts) * self.W.dofmap.bs
+        pmask = np.zeros(n, bool)
+        pmask[np.asarray(self._q_map).reshape(-1)] = True
+        self._pmask = pmask
+        masks = [pmask]
+        self._fully_periodic = all(periodic[:gdim]) and not has_dirichlet
+        self._solver_args = {"steady": (a_st, L_st), "step": (a_tr, L_tr)}
+        steady_opts = (petsc_options or {}).get("steady") if scheme == "fractional" else petsc_options
+        self._solver_opts = (steady_opts, prefix, masks)
+        self._solvers: dict[str, PeriodicLinearSolver] = {}
+        # vertex integrals: M_v, ∫ φ_v x, and the per-step g_v = ∫ φ_v u, k_v = ∫ φ_v x × u
+        x = ufl.SpatialCoordinate(msh)
+        s1 = ufl.TestFunction(self.S1)
+        v1 = ufl.TestFunction(self.V1)
+        self._M = self._vertex_vector(fem.form(s1 * ufl.dx), self.S1)
+        self._X = self._vertex_vector(fem.form(ufl.inner(x, v1) * ufl.dx), self.V1).reshape(-1, gdim)
+        uh = self.w.sub(0)
+        self._g_form = fem.form(ufl.inner(uh, v1) * ufl.dx)
+        if gdim == 3:
+            self._k_form = fem.form(ufl.inner(ufl.cross(x, uh), v1) * ufl.dx)
+        else:
+            self._k_form = fem.form((x[0] * uh[1] - x[1] * uh[0]) * s1 * ufl.dx)
+        # time level → (∫_{V_j} u, ∫_{V_j} r × u) with the α and u of that level
+        self._I_hist: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._bdf_used = 1
+        self._placed = False
+        self.x_grains = np.zeros((0, 3))
+        self._vol_alpha = np.zeros(0)
+        self.iterations: dict[str, int] = {}
+        if scheme == "fractional":
+            self._setup_fractional(petsc_options, prefix)
+
+    # ------------------------------------------------------------------------------------------------
+    def _vertex_vector(self, form, space) -> np.ndarray:
+        b = fem.assemble_vector(form)
+        b.scatter_reverse(la.InsertMode.add)
+        b.scatter_forward()
+        return b.array.copy()
+
+    def _solver(self, kind: str) -> PeriodicLinearSolver:
+        if kind not in self._solvers:
+            if self.constraint is None and any(self.periodic):
+                self.constraint = PeriodicConstraint(self.W, self.lower, self.upper, self.periodic)
+            a, L = self._solver_args[kind]
+            opts, prefix, masks = self._solver_opts
+            self._solvers[kind] = PeriodicLinearSolver(a, L, self.constraint, self.bcs, opts,
+                                                       prefix + kind + "_", masks)
+        return self._solvers[kind]
+
+    # -- fractional step (pressure correction) --------------------------------------------------------
+    def _setup_fractional(self, petsc_options: dict | None, prefix: str) -> None:
+        """Forms and solvers of the rotational incremental pressure correction (docs/ibm.md §3)."""
+        msh, V, Q, comm, gdim = self.msh, self.V, self.Q, self.comm, self.gdim
+        fdim = msh.topology.dim - 1
+        user = dict(petsc_options or {})
+        allowed = (*SUBPROBLEMS, "steady")
+        for k, val in user.items():
+            if k not in allowed or not isinstance(val, dict):
+                raise ValueError(f"petsc_options[{k!r}] is out of range for scheme='fractional': allowed "
+                                 f"keys {allowed}, each an options dict")
+        explicit = self.inertia and self.convection == "explicit"
+        opts = fractional_options(symmetric=not self.inertia or explicit,
+                                  overrides={k: user[k] for k in SUBPROBLEMS if k in user})
+        # Dirichlet velocity on the collapsed V, as in the monolithic solve
+        bcs_v = []
+        funcs = [self._zero] * (len(self._bc_facets) - len(self._bc_funcs)) + self._bc_funcs
+        for facets, f in zip(self._bc_facets, funcs, strict=True):
+            if comm.allreduce(len(facets)) > 0:
+                bcs_v.append(fem.dirichletbc(f, fem.locate_dofs_topological(V, fdim, facets)))
+        # a traction (do-nothing) boundary: exterior facets neither periodic nor Dirichlet → φ = 0 there
+        ext = mesh.exterior_facet_indices(msh.topology)
+        mid = mesh.compute_midpoints(msh, fdim, ext) if ext.size else np.zeros((0, 3))
+        free = np.ones(ext.shape[0], bool)
+        tol = 1e-8 * float(np.linalg.norm(self.upper[:gdim] - self.lower[:gdim]))
+        for k in range(gdim):
+            if self.periodic[k]:
+                free &= ~(np.abs(mid[:, k] - self.lower[k]) < tol)
+                free &= ~(np.abs(mid[:, k] - self.upper[k]) < tol)
+        if self._bc_facets:
+            free &= ~np.isin(ext, np.concatenate(self._bc_facets))
+        traction = ext[free].astype(np.int32)
+        self._has_traction = comm.allreduce(int(traction.size)) > 0
+        bcs_p = []
+        if self._has_traction:
+            dofs_p = fem.locate_dofs_topological(Q, fdim, traction)
+            bcs_p.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs_p, Q))
+        cV = PeriodicConstraint(V, self.lower, self.upper, self.periodic) if any(self.periodic) else None
+        cQ = PeriodicConstraint(Q, self.lower, self.upper, self.periodic) if any(self.periodic) else None
+
+        self._ut = fem.Function(V, name="u_tilde")       # ũ^{n+1}, the field the penalty acts on
+        self._p = fem.Function(Q, name="p")              # p^{n+1}
+        self._p_star = fem.Function(Q)                   # p^n + extrapolated increments (BDF history)
+        self._phi = fem.Function(Q)                      # φ^{n+1}
+        self._div = fem.Function(Q)                      # Π_{P1} ∇·ũ^{n+1}
+        nq = self._p.x.array.shape[0]
+        self._phi_hist = [(np.zeros(nq), 1.0), (np.zeros(nq), 1.0)]   # (φ^k, c0 of step k), k = n, n−1
+        # p^0: the hydrostatic balance of ρg + G along the non-periodic axes (the fluid at rest)
+        fvec = np.where(np.array(self.periodic[:gdim]), 0.0, self.rho * self.g + self.G)
+        if np.any(fvec != 0):
+            lo = self.lower[:gdim]
+            self._p.interpolate(lambda y: fvec @ (y[:gdim] - lo[:, None]))
+            if self._has_traction:
+                # p = 0 on the traction boundary (the do-nothing condition of the monolithic form)
+                own = dofs_p[dofs_p < Q.dofmap.index_map.size_local]
+                tot = comm.allreduce(np.array([self._p.x.array[own].sum(), own.size]), op=MPI.SUM)
+                self._p.x.array[:] -= tot[0] / tot[1]
+        self._chi = 2.0 * self.eta if self.pressure_update == "rotational" else 0.0
+
+        u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
+        ph, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+        D = ufl.sym
+        rdt = self.rho / self.dt
+        lam = self._lam
+        # A_v = (ρ c0/Δt) M + K (assembled once) + the penalty and convection (reassembled each step)
+        m_v = ufl.inner(u, v) * ufl.dx
+        k_v = 2 * self.eta * ufl.inner(D(ufl.grad(u)), D(ufl.grad(v))) * ufl.dx
+        self._penalty_ufl = lam * self.alpha * ufl.inner(u, v)
+        a_v = self._penalty_ufl * ufl.dx
+        u_adv = self._e1 * self.u_n + self._e2 * self.u_nm1 if self.inertia else None
+        if self.inertia and not explicit:
+            a_v += -self.rho * ufl.inner(ufl.outer(u, u_adv), ufl.grad(v)) * ufl.dx
+        u_hist = self._c1 * self.u_n + self._c2 * self.u_nm1
+        L_v = (ufl.inner(self._body, v) + lam * ufl.inner(self.momentum, v) + rdt * ufl.inner(u_hist, v)
+               + self._p_star * ufl.div(v)) * ufl.dx
+        if explicit:
+            # extrapolated u* ⊗ u* on the right-hand side (conservative: ∫ of it against a constant is 0)
+            L_v += self.rho * ufl.inner(ufl.outer(u_adv, u_adv), ufl.grad(v)) * ufl.dx
+        # with the penalty the only varying part, it is integrated over the cells where α > 0 only
+        self._penalty_cells: np.ndarray | None = np.zeros(0, np.int32) if not (
+            self.inertia and not explicit) else None
+        a_p = ufl.inner(ufl.grad(ph), ufl.grad(q)) * ufl.dx
+        L_p = -rdt * self._c0 * ufl.div(self._ut) * q * ufl.dx
+        a_d = ph * q * ufl.dx
+        L_d = ufl.div(self._ut) * q * ufl.dx
+        self._frac = {
+            "velocity": ReducedKrylovSolver(fem.form(a_v), fem.form(L_v), cV, bcs_v, opts["velocity"],
+                                            prefix + "velocity_", near_nullspace=rigid_body_modes(V),
+                                            block_size=gdim, fixed=[fem.form(m_v), fem.form(k_v)]),
+            "pressure": ReducedKrylovSolver(fem.form(a_p), fem.form(L_p), cQ, bcs_p, opts["pressure"],
+                                            prefix + "pressure_", constant_nullspace=not self._has_traction),
+        }
+        if self._chi > 0:
+            self._frac["divergence"] = ReducedKrylovSolver(fem.form(a_d), fem.form(L_d), cQ, [],
+                                                           opts["divergence"], prefix + "divergence_")
+        self._write_state()
+
+    def _write_state(self) -> None:
+        """Copy ũ and p of the fractional scheme into the mixed w that the diagnostics read."""
+        self.w.x.array[np.asarray(self._v_map).reshape(-1)] = self._ut.x.array
+        self.w.x.array[np.asarray(self._q_map).reshape(-1)] = self._p.x.array
+
+    def _step_fractional(self) -> None:
+        c0, c1, c2 = (float(self._c0.value), float(self._c1.value), float(self._c2.value))
+        (phi_n, c0_n), (phi_nm1, c0_nm1) = self._phi_hist
+        # the BDF history in terms of u^k = ũ^k − Δt/(ρ c0^k) ∇φ^k moves the φ^k into the pressure
+        self._p_star.x.array[:] = self._p.x.array + (c1 / c0_n) * phi_n + (c2 / c0_nm1) * phi_nm1
+        s = self._frac
+        if self._penalty_cells is not None:
+            self._restrict_penalty()
+        it = {"velocity": s["velocity"].solve(self._ut, reassemble_matrix=True,
+                                              scales=(self.rho * c0 / self.dt, 1.0))}
+        # projection: ∫ ∇φ·∇q = −(ρ c0/Δt) ∫ (∇·ũ) q, u^{n+1} = ũ − Δt/(ρ c0) ∇φ is solenoidal
+        it["pressure"] = s["pressure"].solve(self._phi)
+        p_new = self._p.x.array + self._phi.x.array
+        if self._chi > 0:
+            # rotational update (Guermond, Minev & Shen 2006, §3.4) for −∇·(2η D(u)):
+            # −∇·(2η D(ũ)) = η ∇×∇×ũ − 2η ∇(∇·ũ), so p^{n+1} = p^n + φ − 2η Π(∇·ũ)
+            it["divergence"] = s["divergence"].solve(self._div)
+            p_new = p_new - self._chi * self._div.x.array
+        self._p.x.array[:] = p_new
+        self._phi_hist = [(self._phi.x.array.copy(), c0), (phi_n, c0_n)]
+        self.iterations = it
+        self.u_nm1.x.array[:] = self.u_n.x.array
+        self.u_n.x.array[:] = self._ut.x.array
+        self._write_state()
+
+    def _restrict_penalty(self) -> None:
+        """Integrate the penalty over the owned cells with α > 0 at a vertex (a new form if they changed)."""
+        tdim = self.msh.topology.dim
+        n_cells = self.msh.topology.index_map(tdim).size_local
+        dofs = self.S1.dofmap.list[:n_cells]
+        cells = np.flatnonzero(np.any(self.alpha.x.array[dofs] > 0, axis=1)).astype(np.int32)
+        # fem.form is collective (JIT): rebuild on every rank when any rank's cells changed
+        if not self.comm.allreduce(not np.array_equal(cells, self._penalty_cells), op=MPI.LOR):
+            return
+        self._penalty_cells = cells
+        dx = ufl.Measure("dx", domain=self.msh, subdomain_data=[(1, cells)])
+        self._frac["velocity"].set_form(fem.form(self._penalty_ufl * dx(1)))
+
+    def solver_seconds(self) -> dict[str, dict[str, float]]:
+        """Accumulated wall time per sub-problem of the fractional scheme (max over ranks) [s].
+
+        {"velocity": {"assemble", "reduce", "solve"}, "pressure": {...}, "divergence": {...}}; empty for
+        the monolithic scheme.
+        """
+        if self.scheme != "fractional":
+            return {}
+        return {k: s.max_seconds() for k, s in self._frac.items()}
+
+    def set_state(self, u=None, p=None) -> None:
+        """Set the velocity (and, for the fractional scheme, the pressure) of the current level t^n.
+
+        Args:
+            u: a callable x → (gdim, n) values, or a Function on the collapsed velocity space.
+            p: a callable x → (n,) values, or a Function on the collapsed pressure space (fractional
+                scheme: p^n of the incremental correction; default the hydrostatic p^0).
+        """
+        for val, target in ((u, self.u_n), (p, None)):
+            if val is None:
+                continue
+            f = target if target is not None else (self._p if self.scheme == "fractional" else None)
+            if f is None:
+                continue
+            if isinstance(val, fem.Function):
+                f.x.array[:] = val.x.array
+            else:
+                f.interpolate(val)
+        self.u_nm1.x.array[:] = self.u_n.x.array
+        if self.scheme == "fractional":
+            self._ut.x.array[:] = self.u_n.x.array
+            self._write_state()
+        else:
+            self.w.x.array[np.asarray(self._v_map).reshape(-1)] = self.u_n.x.array
+
+    def set_grains(self, x: np.ndarray, radius: np.ndarray, v: np.ndarray | None = None,
+                   omega: np.ndarray | None = None) -> None:
+        """Place the grains (positions x [m], radii [m], velocities v [m/s], ω [1/s]) for the next solve.
+
+        2D: x, v given as (N, 2) or (N, 3); ω as (N,) about z or (N, 3).
+        """
+        x = np.asarray(x, float)
+        n = x.shape[0] if x.ndim == 2 else x.reshape(-1, self.gdim).shape[0]
+        x3 = np.zeros((n, 3))
+        x3[:, : min(x.reshape(n, -1).shape[1], 3)] = x.reshape(n, -1)[:, :3]
+        v3 = np.zeros((n, 3))
+        if v is not None:
+            vv = np.asarray(v, float).reshape(n, -1)
+            v3[:, : vv.shape[1]] = vv
+        o3 = np.zeros((n, 3))
+        if omega is not None:
+            oo = np.asarray(omega, float)
+            if self.gdim == 2 and oo.size == n:
+                o3[:, 2] = oo.reshape(-1)
+            else:
+                o3[:] = oo.reshape(n, 3)
+        if self.gdim == 2:
+            if np.any(x3[:, 2] != 0) or np.any(v3[:, 2] != 0) or np.any(o3[:, :2] != 0):
+                raise ValueError("2D mesh: grains must lie in z = 0, move in (x, y) and rotate about z")
+        if self._placed and self.x_grains.shape[0] == n and self._steps not in self._I_hist:
+            # ∫_{V_j} u at t^n with the α of t^n, before α moves to t^{n+1}
+            _, _, Iu, Iru = self._grain_integrals()
+            self._I_hist = {k: v for k, v in self._I_hist.items() if k >= self._steps - 1}
+            self._I_hist[self._steps] = (Iu, Iru)
+        elif self.x_grains.shape[0] != n:
+            self._I_hist = {}
+        self._placed = True
+        self.indicator.update(x3, radius, v3, o3)
+        ind = self.indicator
+        self.alpha.x.array[:] = ind.alpha
+        mom = (ind.alpha[:, None] * ind.velocity)[:, : self.gdim]
+        self.momentum.x.array[:] = mom.reshape(-1)
+        self.x_grains = x3.copy()
+        self._v_grains = v3
+        self._o_grains = o3
+        self._coef = ind.alpha[ind.entries_point] * ind.entries_weight          # a_j(v) = c α_j
+        owned = self._owned1[ind.entries_point]
+        self._coef_owned = np.where(owned, self._coef, 0.0)
+        vol = np.zeros(n)
+        np.add.at(vol, ind.entries_grain, self._coef_owned * self._M[ind.entries_point])
+        self._vol_alpha = self.comm.allreduce(vol, op=MPI.SUM)
+        # j = (2/3) Σ a_j(v) (∫ φ_v r dV)·r_v, the α-weighted polar moment (trace(J)/3, ≈ ∫ α (2/3) r²)
+        X3 = np.zeros((ind.entries_point.shape[0], 3))
+        X3[:, : self.gdim] = self._X[ind.entries_point]
+        centres = ind.points[ind.entries_point] - ind.entries_r
+        mv = X3 - centres * self._M[ind.entries_point][:, None]
+        jj = np.zeros(n)
+        np.add.at(jj, ind.entries_grain, self._coef_owned * (2.0 / 3.0) * np.sum(mv * ind.entries_r, axis=1))
+        self._j_alpha = self.comm.allreduce(jj, op=MPI.SUM)
+
+    # -- solves ------------------------------------------------------------------------------------
+    def solve_steady(self) -> None:
+        """Steady penalised Stokes with the current grains (Brinkman penalty ρ/τ inside them)."""
+        self._solver("steady").solve(self.w, reassemble_matrix=True)
+
+    def step(self) -> None:
+        """One fluid step t^n → t^{n+1} with the grains of the last `set_grains` (at t^{n+1})."""
+        first = self._steps == 0 or self.bdf == 1
+        self._bdf_used = 1 if first else 2
+        if first:
+            self._c0.value, self._c1.value, self._c2.value = 1.0, 1.0, 0.0
+            if self.inertia:
+                self._e1.value, self._e2.value = 1.0, 0.0
+        else:
+            self._c0.value, self._c1.value, self._c2.value = 1.5, 2.0, -0.5
+            if self.inertia:
+                self._e1.value, self._e2.value = 2.0, -1.0
+        if self.scheme == "fractional":
+            self._step_fractional()
+        else:
+            self.iterations = {"step": self._solver("step").solve(self.w, reassemble_matrix=True)}
+            self.u_nm1.x.array[:] = self.u_n.x.array
+            self.u_n.x.array[:] = self.w.x.array[np.asarray(self._v_map).reshape(-1)]
+        self._steps += 1
+
+    # -- diagnostics --------------------------------------------------------------------------------
+    def velocity(self) -> fem.Function:
+        """U at the last solve (a collapsed P2 Function)."""
+        return self.w.sub(0).collapse()
+
+    def mean_velocity(self) -> np.ndarray:
+        """(1/|Ω|) ∫ u dV, (gdim,)."""
+        uh = self.w.sub(0)
+        vol = self.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * ufl.dx(domain=self.msh))), op=MPI.SUM)
+        return np.array([self.comm.allreduce(fem.assemble_scalar(fem.form(uh[i] * ufl.dx)), op=MPI.SUM)
+                         for i in range(self.gdim)]) / vol
+
+    def forcing_total(self) -> np.ndarray:
+        """∫ f dV [N] (per unit depth in 2D), the force of the immersed forcing on the fluid, (gdim,)."""
+        uh = self.w.sub(0)
+        f = self._lam * (self.momentum - self.alpha * uh)
+        return np.array([self.comm.allreduce(fem.assemble_scalar(fem.form(f[i] * ufl.dx)), op=MPI.SUM)
+                         for i in range(self.gdim)])
+
+    def _grain_integrals(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per grain: ∫ f_j, ∫ r × f_j, ∫_{V_j} u, ∫_{V_j} r × u (3D vectors; 2D: z-torques)."""
+        gdim = self.gdim
+        ind = self.indicator
+        gv = self._vertex_vector(self._g_form, self.V1).reshape(-1, gdim)
+        kv = self._vertex_vector(self._k_form, self.V1 if gdim == 3 else self.S1)
+        kv = kv.reshape(-1, 3) if gdim == 3 else kv.reshape(-1, 1)
+        e_p = ind.entries_point
+        e_g = ind.entries_grain
+        a = self._coef_owned
+        centres = self.points1()[e_p] - ind.entries_r               # image centre per entry
+        g3 = np.zeros((e_p.shape[0], 3))
+        g3[:, :gdim] = gv[e_p]
+        X3 = np.zeros((e_p.shape[0], 3))
+        X3[:, :gdim] = self._X[e_p]
+        if gdim == 3:
+            k3 = kv[e_p]
+        else:
+            k3 = np.zeros((e_p.shape[0], 3))
+            k3[:, 2] = kv[e_p, 0]
+        M = self._M[e_p]
+        Vj = self._v_grains[e_g] + np.cross(self._o_grains[e_g], ind.entries_r)
+        # ∫ φ_v (x − c) dV = X_v − c M_v ; ∫ φ_v (x − c) × u dV = k_v − c × g_v
+        rm = X3 - centres * M[:, None]
+        rxu = k3 - np.cross(centres, g3)
+        lam = self.rho / self.tau
+        n = self.x_grains.shape[0]
+        out = [np.zeros((n, 3)) for _ in range(4)]
+        np.add.at(out[0], e_g, a[:, None] * lam * (M[:, None] * Vj - g3))
+        np.add.at(out[1], e_g, a[:, None] * lam * (np.cross(rm, Vj) - rxu))
+        np.add.at(out[2], e_g, a[:, None] * g3)
+        np.add.at(out[3], e_g, a[:, None] * rxu)
+        return tuple(self.comm.allreduce(o, op=MPI.SUM) for o in out)
+
+    def points1(self) -> np.ndarray:
+        """Coordinates of the P1 nodes (owned + ghost), (n, 3)."""
+        return self.indicator.points
+
+    def hydrodynamic_forces(self, include_rate: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """F_j, T_j of (1.4)–(1.5) for every grain after the last solve, (N, 3) each [N, N m].
+
+        2D: per unit depth, the torque along z. The rate ρ d/dt ∫_{V_j} u uses the BDF formula of the
+        last step (∫_{V_j} u at earlier steps is recorded by `set_grains`); it is left out after a
+        steady solve, before any step, or with ``include_rate=False``.
+        """
+        Ff, Tf, Iu, Iru = self._grain_integrals()
+        g3 = np.zeros(3)
+        g3[: self.gdim] = self.g
+        F = -Ff - self.rho * self._vol_alpha[:, None] * g3[None, :]
+        T = -Tf
+        hist = self._I_hist
+        n = self._steps
+        if include_rate and n > 0 and (n - 1) in hist:
+            if self._bdf_used == 2 and (n - 2) in hist:
+                dI = 1.5 * Iu - 2.0 * hist[n - 1][0] + 0.5 * hist[n - 2][0]
+                dJ = 1.5 * Iru - 2.0 * hist[n - 1][1] + 0.5 * hist[n - 2][1]
+            else:
+                dI, dJ = Iu - hist[n - 1][0], Iru - hist[n - 1][1]
+            F += self.rho * dI / self.dt
+            T += self.rho * dJ / self.dt
+        return F, T
+
+    def penalty_drag(self) -> dict[str, np.ndarray]:
+        """The stiff, linear part of −∫ f_j dV and −∫ r × f_j dV, for an implicit update of the grains.
+
+        −∫ f_j dV = β_j (u_j − v_j) + (explicit rest), β_j = ρ V_j^α / τ, u_j = ∫_{V_j} u dV / V_j^α;
+        −∫ r × f_j dV ≈ γ_j (ω_j^f − ω_j) + (rest), γ_j = ρ j_j / τ, ω_j^f = ∫_{V_j} r × u dV / j_j,
+        with j_j the α-weighted polar moment (trace/3 of the exact tensor). v_j, ω_j are those given to
+        the last `set_grains`. Returns a dict with beta (N,), u (N, 3), gamma (N,), omega (N, 3),
+        v_used, omega_used.
+        """
+        _, _, Iu, Iru = self._grain_integrals()
+        V = np.maximum(self._vol_alpha, 1e-300)
+        jj = np.maximum(self._j_alpha, 1e-300)
+        lam = self.rho / self.tau
+        return {"beta": lam * self._vol_alpha, "u": Iu / V[:, None], "gamma": lam * self._j_alpha,
+                "omega": Iru / jj[:, None], "v_used": self._v_grains.copy(),
+                "omega_used": self._o_grains.copy()}
+
+    @property
+    def solid_volumes(self) -> np.ndarray:
+        """V_j^α = ∫ I_h(a_j) dV [m³] (2D: m²), per grain."""
+        return self._vol_alpha
+
+    def num_dofs(self) -> int:
+        """Global number of (unreduced) Taylor–Hood dofs."""
+        return self.W.dofmap.index_map.size_global * self.W.dofmap.bs

@@ -1,0 +1,76 @@
+"""Command line: ``vansfem run scene.toml``, ``vansfem check scene.toml``, ``vansfem template``.
+
+``run`` validates the scene, prints its SI mapping and runs it (under ``mpiexec -n N`` too);
+``check`` validates and prints the mapping only (nothing runs; for an IBM scene also the cost estimate of
+`vansfem.runs.scene.ibm_cost`); an IBM scene, or a column smaller than the preparation builds, runs through
+`vansfem.runs.ibm_collapse`; ``template`` prints the seed's
+immersed-collapse scene as TOML, a starting point to edit.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from vansfem.runs.scene import FluidParameters, GeometryParameters, Scene, SceneError, load_scene
+
+__all__ = ["main", "seed_scene"]
+
+
+def seed_scene() -> Scene:
+    """The seed's VANS/DEM case (Table 1): a = 0.5, L_i/d = 16, L_z = 40 d, φ_i = 0.58, St = 0.5, r = 1.6."""
+    return Scene(name="immersed-collapse",
+                 geometry=GeometryParameters(aspect_ratio=0.5, column_length=16, depth=40),
+                 fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6, drag_exponent=1.0,
+                                       viscosity_order=1, dimension="2d", cell_size=1.0))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``vansfem`` command."""
+    parser = argparse.ArgumentParser(prog="vansfem", description=__doc__,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="command", required=True)
+    run = sub.add_parser("run", help="run a scene")
+    run.add_argument("scene", help="scene TOML file")
+    run.add_argument("--out", default=None, help="output folder (default: the scene's output.folder)")
+    run.add_argument("--no-progress", action="store_true", help="no progress line")
+    chk = sub.add_parser("check", help="validate a scene and print its SI values")
+    chk.add_argument("scene", help="scene TOML file")
+    sub.add_parser("template", help="print the seed's immersed-collapse scene as TOML")
+    args = parser.parse_args(argv)
+    if args.command == "template":
+        sys.stdout.write(seed_scene().to_toml())
+        return 0
+    try:
+        scene = load_scene(args.scene)
+        si = scene.si()
+    except SceneError as err:
+        print(f"vansfem: invalid scene {args.scene}: {err}", file=sys.stderr)
+        return 2
+    if args.command == "check":
+        for k, v in si.items():
+            print(f"{k:>10} = {v:.6g}")
+        if scene.fluid.model == "ibm":
+            from vansfem.runs.scene import ibm_cost
+
+            c = ibm_cost(scene)
+            print(f"IBM cost estimate (uniform P2-P1 tetrahedra, docs/ibm.md §10): cells "
+                  f"{c['cells'][0]} x {c['cells'][1]} x {c['cells'][2]}, {c['dofs']:.3g} dofs, "
+                  f"{c['memory_GB']:.3g} GB, {c['steps_per_unit']:.4g} fluid steps and "
+                  f"{c['core_hours_per_unit']:.3g} core-hours per unit of t sqrt(g/H_i), "
+                  f"{c['core_hours']:.3g} core-hours to t sqrt(g/H_i) = {c['end_time']:g} "
+                  f"(penalty number {c['penalty_number']:.3g}, dt_f = {c['dt_fluid']:.3g} s)")
+        return 0
+    if scene.fluid.model == "ibm" or scene.geometry.needs_cut:
+        from vansfem.runs.ibm_collapse import run_ibm_collapse
+
+        summary = run_ibm_collapse(scene, args.out, progress=not args.no_progress)
+        return 0 if summary["status"] == "at rest" or summary["status"].startswith("stopped") else 1
+    from vansfem.runs.collapse import run_collapse
+
+    summary = run_collapse(scene, args.out, progress=not args.no_progress)
+    return 0 if summary["status"] == "at rest" or summary["status"].startswith("stopped") else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

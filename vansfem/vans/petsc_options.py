@@ -1,0 +1,145 @@
+"""PETSc options, one dict per sub-problem (Firedrake style), applied under a unique options prefix.
+
+A dict maps option names *without* the prefix to values; the solver pushes its own prefix
+(``vans<k>_``), so two solvers never share options. Nested sub-solvers use PETSc's own prefixes
+(``fieldsplit_u_``, ``fieldsplit_p_``, and inside the Cahouet–Chabard preconditioner ``…mass_`` and
+``…lap_``), written out in the same flat dict.
+
+Available in this wheel (PETSc 3.25): MUMPS, SuperLU_dist, GAMG; not hypre, not ML.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+__all__ = ["mumps", "superlu_dist", "fieldsplit_schur", "named", "SOLVER_NAMES", "with_monitors"]
+
+SOLVER_NAMES = ("mumps", "superlu_dist", "iterative", "iterative-lsc", "iterative-mass")
+
+
+def mumps() -> dict[str, Any]:
+    """Direct solve with MUMPS LU (the default for small and 2D problems).
+
+    ICNTL(24) = 1 detects null pivots, so a closed domain (pressure defined up to a constant, null
+    space attached by the solver) factorises.
+    """
+    return {
+        "ksp_type": "preonly",
+        "pc_type": "lu",
+        "pc_factor_mat_solver_type": "mumps",
+        "mat_mumps_icntl_24": 1,
+        "mat_mumps_icntl_25": 0,
+        "ksp_error_if_not_converged": True,
+    }
+
+
+def superlu_dist() -> dict[str, Any]:
+    """Direct solve with SuperLU_dist (alternative to MUMPS; no null-pivot handling: open domains)."""
+    return {
+        "ksp_type": "preonly",
+        "pc_type": "lu",
+        "pc_factor_mat_solver_type": "superlu_dist",
+        "ksp_error_if_not_converged": True,
+    }
+
+
+def _gamg(prefix: str) -> dict[str, Any]:
+    return {
+        f"{prefix}ksp_type": "preonly",
+        f"{prefix}pc_type": "gamg",
+        f"{prefix}pc_gamg_type": "agg",
+        f"{prefix}pc_gamg_agg_nsmooths": 1,
+        f"{prefix}pc_gamg_threshold": 0.02,
+        f"{prefix}pc_gamg_square_graph": 1,
+        f"{prefix}pc_gamg_reuse_interpolation": True,
+        f"{prefix}mg_levels_ksp_type": "chebyshev",
+        f"{prefix}mg_levels_ksp_max_it": 2,
+        f"{prefix}mg_levels_pc_type": "jacobi",
+        f"{prefix}mg_coarse_ksp_type": "preonly",
+        f"{prefix}mg_coarse_pc_type": "lu",
+        f"{prefix}mg_coarse_pc_factor_mat_solver_type": "mumps",
+    }
+
+
+def fieldsplit_schur(
+    schur: str = "cahouet-chabard",
+    rtol: float = 1e-10,
+    atol: float = 1e-14,
+    max_it: int = 500,
+) -> dict[str, Any]:
+    """Iterative solve: FGMRES + block upper-triangular Schur-complement preconditioner.
+
+    Velocity block: one V-cycle of smoothed-aggregation GAMG (rigid-body near-null space attached
+    by the solver). Schur complement S = −B A⁻¹ Bᵀ approximated by
+
+    * ``"cahouet-chabard"`` (default): S⁻¹ ≈ −[(M_{ε/η_eff})⁻¹ + (L_{ε ε_G/c_r})⁻¹], the weighted
+      pressure mass matrix (viscous part, Jacobi) plus the weighted pressure Laplacian (reaction part
+      c_r = ρ_f ε a0/Δt + β̃, one GAMG V-cycle); robust from the Stokes limit to the
+      time-step- and drag-dominated limit (Cahouet & Chabard 1988).
+    * ``"mass"``: the weighted pressure mass matrix only (Stokes-like flows).
+    * ``"lsc"``: PETSc's least-squares commutator (no assembled pressure operator).
+
+    Args:
+        schur: "cahouet-chabard", "mass" or "lsc".
+        rtol: relative tolerance of the outer FGMRES.
+        atol: absolute tolerance of the outer FGMRES.
+        max_it: maximum outer iterations.
+
+    Returns:
+        The options dict.
+    """
+    if schur not in ("cahouet-chabard", "mass", "lsc"):
+        raise ValueError(f"schur must be 'cahouet-chabard', 'mass' or 'lsc', got {schur!r}")
+    opts: dict[str, Any] = {
+        "ksp_type": "fgmres",
+        "ksp_gmres_restart": 200,
+        "ksp_rtol": rtol,
+        "ksp_atol": atol,
+        "ksp_max_it": max_it,
+        "ksp_error_if_not_converged": True,
+        "pc_type": "fieldsplit",
+        "pc_fieldsplit_type": "schur",
+        "pc_fieldsplit_schur_fact_type": "upper",
+        "fieldsplit_p_ksp_type": "preonly",
+    }
+    opts.update(_gamg("fieldsplit_u_"))
+    if schur == "lsc":
+        opts.update({
+            "pc_fieldsplit_schur_precondition": "self",
+            "fieldsplit_p_pc_type": "lsc",
+            "fieldsplit_p_lsc_ksp_type": "preonly",
+            "fieldsplit_p_lsc_pc_type": "gamg",
+        })
+    else:
+        opts.update({
+            "pc_fieldsplit_schur_precondition": "a11",
+            "fieldsplit_p_pc_type": "python",
+            "fieldsplit_p_pc_python_type": "vansfem.vans.preconditioners.CahouetChabardPC",
+            "fieldsplit_p_mass_ksp_type": "preonly",
+            "fieldsplit_p_mass_pc_type": "jacobi",
+            "fieldsplit_p_cc_laplacian": schur == "cahouet-chabard",
+        })
+        opts.update(_gamg("fieldsplit_p_lap_"))
+    return opts
+
+
+def named(name: str) -> dict[str, Any]:
+    """The options dict of a named configuration (``SOLVER_NAMES``)."""
+    if name == "mumps":
+        return mumps()
+    if name == "superlu_dist":
+        return superlu_dist()
+    if name == "iterative":
+        return fieldsplit_schur("cahouet-chabard")
+    if name == "iterative-mass":
+        return fieldsplit_schur("mass")
+    if name == "iterative-lsc":
+        return fieldsplit_schur("lsc")
+    raise ValueError(f"unknown solver name {name!r}; known: {SOLVER_NAMES}")
+
+
+def with_monitors(opts: dict[str, Any]) -> dict[str, Any]:
+    """A copy of ``opts`` that also prints the outer residual history and converged reason."""
+    out = dict(opts)
+    out.update({"ksp_monitor": None, "ksp_converged_reason": None})
+    return out

@@ -1,0 +1,843 @@
+"""The mesoscale VANS solver: Taylor–Hood P2–P1, porosity-weighted, implicit drag, BDF1/BDF2.
+
+Typical use (the coupling's loop)::
+
+    solver = VANSSolver(tagged_mesh, [NoSlip("bottom"), FreeSlip("left"), Pressure("top")],
+                        rho=1000.0, eta=1e-3, gravity=(0.0, -9.81))
+    solver.initialise(eps=eps0)                       # ε at t0 (also the BDF history)
+    for n in range(n_steps):
+        solver.set_particle_fields(eps=eps1, beta=beta1, vp=vp1)   # fields at t^{n+1}
+        info = solver.step(dt)
+        forces = solver.force_density_terms()        # UFL: −∇p, ∇·τ, drag coefficient …
+
+Forms are compiled once in the constructor; every field the coupling changes (ε and its history, β,
+⟨v⟩_p, an explicit force density, Δt and the BDF/extrapolation coefficients) is a dolfinx Function or
+Constant, so nothing is re-compiled between steps.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import numbers
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import dolfinx_solver  # noqa: F401  (must precede dolfinx / petsc4py)
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx import mesh as dmesh
+from dolfinx.fem import petsc as fpetsc
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from vansfem.vans import forms, petsc_options, preconditioners
+from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure, Velocity
+from vansfem.vans.closures import ViscosityLaw
+
+__all__ = ["VANSSolver", "StepInfo", "MassBalance"]
+
+_COUNTER = itertools.count()
+_TIME_SCHEMES = ("bdf1", "bdf2")
+
+
+@dataclass
+class MassBalance:
+    """Discrete fluid-volume balance of the last solve: storage + outflow = residual ≈ 0.
+
+    Attributes:
+        storage: ∫ D_t ε dx [m³ s⁻¹] (per unit depth in 2D).
+        outflow: ∮ ε u·n ds [m³ s⁻¹].
+        residual: storage + outflow.
+    """
+
+    storage: float
+    outflow: float
+    residual: float
+
+
+@dataclass
+class StepInfo:
+    """What one call of :meth:`VANSSolver.step` (or ``solve_steady``) did.
+
+    Attributes:
+        t: time reached [s].
+        dt: step [s] (0 for a steady solve).
+        nonlinear_iterations: Newton/Picard iterations (1 for a linear step).
+        linear_iterations: Krylov iterations per nonlinear iteration (1 per solve for LU).
+        assemble_time: wall time in assembly [s].
+        solve_time: wall time in the linear solves [s].
+        mass: mass balance after the solve.
+        increments: norm of each Newton/Picard increment.
+        linear_residuals: final Krylov residual norm ‖b − A δ‖ of each linear solve (0 for LU).
+    """
+
+    t: float
+    dt: float
+    nonlinear_iterations: int
+    linear_iterations: list[int]
+    assemble_time: float
+    solve_time: float
+    mass: MassBalance
+    increments: list[float] = field(default_factory=list)
+    linear_residuals: list[float] = field(default_factory=list)
+
+
+def _is_number(x: Any) -> bool:
+    return isinstance(x, numbers.Real) and not isinstance(x, bool)
+
+
+def _positive(name: str, x: Any) -> float:
+    if not (_is_number(x) and math.isfinite(x) and x > 0):
+        raise ValueError(f"{name} must be a finite number > 0, got {x!r}")
+    return float(x)
+
+
+class VANSSolver:
+    """Volume-averaged Navier–Stokes on Taylor–Hood P2–P1 with given particle fields.
+
+    Args:
+        domain: a :class:`meshes._tagged.TaggedMesh` (mesh + facet tags + names) or a dolfinx Mesh
+            (then ``facet_tags`` is required).
+        bcs: boundary conditions (:mod:`vansfem.vans.boundary`), each on a facet tag or tag name.
+        rho: fluid density ρ_f [kg m⁻³] (> 0).
+        eta: fluid dynamic viscosity η [Pa s] (> 0).
+        gravity: gravity vector g [m s⁻²] (default zero).
+        model: "A" (default, −ε∇p on the fluid) or "B" (−∇p on the fluid); see :mod:`vansfem.vans.forms`.
+        convection: "extrapolated" (semi-implicit, one linear solve per step), "newton" or "none"
+            (Stokes–VANS).
+        time_scheme: "bdf2" (BDF1 on the first step) or "bdf1".
+        viscosity: callable φ ↦ η_eff/η (numpy/UFL); default :class:`ViscosityLaw` order 1 (3.9).
+        particle_element: (family, degree) of the particle fields ε, β, ⟨v⟩_p, f: ("Lagrange", 1)
+            or ("DG", 0) for a coupling; a higher degree for verification.
+        velocity_degree: k of the P_k–P_{k−1} Taylor–Hood pair (≥ 2).
+        solver: a name of :data:`vansfem.vans.petsc_options.SOLVER_NAMES` or a PETSc options dict.
+        quadrature_degree: quadrature degree of the cell integrals (default 2k + 1 for P1/DG0
+            fields, + (degree − 1) for higher-degree fields).
+        pressure_mean: mean pressure imposed in a closed domain [Pa].
+        nonlinear_rtol: Newton/Picard stop: ‖δ‖ ≤ rtol ‖(u, p)‖.
+        nonlinear_max_it: maximum Newton/Picard iterations.
+        facet_tags: facet MeshTags (when ``domain`` is a bare Mesh).
+        facet_names: name → tag (when ``domain`` is a bare Mesh).
+
+    Raises:
+        ValueError: for any invalid parameter, before forms are compiled or anything is assembled.
+    """
+
+    def __init__(
+        self,
+        domain: Any,
+        bcs: Sequence[Any],
+        *,
+        rho: float,
+        eta: float,
+        gravity: Sequence[float] | None = None,
+        model: str = "A",
+        convection: str = "extrapolated",
+        time_scheme: str = "bdf2",
+        viscosity: Callable[[Any], Any] | None = None,
+        particle_element: tuple[str, int] = ("Lagrange", 1),
+        velocity_degree: int = 2,
+        solver: str | dict[str, Any] = "mumps",
+        quadrature_degree: int | None = None,
+        pressure_mean: float = 0.0,
+        nonlinear_rtol: float = 1e-10,
+        nonlinear_max_it: int = 25,
+        facet_tags: Any = None,
+        facet_names: dict[str, int] | None = None,
+    ) -> None:
+        # ---------------- validation (nothing compiled or assembled before this block ends) -------
+        if isinstance(domain, dmesh.Mesh):
+            msh = domain
+            if facet_tags is None:
+                raise ValueError("facet_tags is required when domain is a dolfinx Mesh")
+            names = dict(facet_names or {})
+        else:
+            msh, facet_tags = domain.mesh, domain.facet_tags
+            names = dict(domain.facet_names)
+        if model not in forms.MODELS:
+            raise ValueError(f"model must be one of {forms.MODELS}, got {model!r}")
+        if convection not in forms.CONVECTIONS:
+            raise ValueError(f"convection must be one of {forms.CONVECTIONS}, got {convection!r}")
+        if time_scheme not in _TIME_SCHEMES:
+            raise ValueError(f"time_scheme must be one of {_TIME_SCHEMES}, got {time_scheme!r}")
+        rho = _positive("rho", rho)
+        eta = _positive("eta", eta)
+        gdim = msh.geometry.dim
+        gvec = np.zeros(gdim) if gravity is None else np.asarray(gravity, dtype=float)
+        if gvec.shape != (gdim,) or not np.all(np.isfinite(gvec)):
+            raise ValueError(f"gravity must be {gdim} finite numbers, got {gravity!r}")
+        if not (isinstance(velocity_degree, int) and velocity_degree >= 2):
+            raise ValueError(f"velocity_degree must be an integer >= 2, got {velocity_degree!r}")
+        fam, pdeg = particle_element
+        if fam not in ("Lagrange", "P", "CG", "DG", "Discontinuous Lagrange"):
+            raise ValueError(f"particle_element family must be Lagrange or DG, got {fam!r}")
+        if not (isinstance(pdeg, int) and pdeg >= 0) or (pdeg == 0 and fam not in ("DG",
+                                                                                   "Discontinuous Lagrange")):
+            raise ValueError(f"particle_element degree must be >= 1 (>= 0 for DG), got {pdeg!r}")
+        if quadrature_degree is not None and not (isinstance(quadrature_degree, int)
+                                                  and quadrature_degree >= 1):
+            raise ValueError(f"quadrature_degree must be a positive integer, got {quadrature_degree!r}")
+        if not (_is_number(pressure_mean) and math.isfinite(pressure_mean)):
+            raise ValueError(f"pressure_mean must be a finite number, got {pressure_mean!r}")
+        _positive("nonlinear_rtol", nonlinear_rtol)
+        if not (isinstance(nonlinear_max_it, int) and nonlinear_max_it >= 1):
+            raise ValueError(f"nonlinear_max_it must be a positive integer, got {nonlinear_max_it!r}")
+        if isinstance(solver, str):
+            opts = petsc_options.named(solver)
+        elif isinstance(solver, dict):
+            opts = dict(solver)
+        else:
+            raise ValueError(f"solver must be a name or an options dict, got {solver!r}")
+        self.viscosity = viscosity if viscosity is not None else ViscosityLaw("series", order=1)
+        if not callable(self.viscosity):
+            raise ValueError(f"viscosity must be callable phi -> eta_eff/eta, got {viscosity!r}")
+        resolved = self._resolve_bcs(msh, facet_tags, names, bcs)
+
+        # ---------------- state --------------------------------------------------------------
+        self.mesh = msh
+        self.comm = msh.comm
+        self.facet_tags = facet_tags
+        self.facet_names = names
+        self.model = model
+        self.convection = convection
+        self.time_scheme = time_scheme
+        self.rho_value, self.eta_value, self.gravity_value = rho, eta, gvec
+        self.pressure_mean = float(pressure_mean)
+        self.nonlinear_rtol = float(nonlinear_rtol)
+        self.nonlinear_max_it = nonlinear_max_it
+        self.prefix = f"vans{next(_COUNTER)}_"
+        self.petsc_options = opts
+        self.t = 0.0
+        self.n_steps = 0
+        self._dt_prev: float | None = None
+        self._history_ready = False
+        self.last_info: StepInfo | None = None
+
+        k = velocity_degree
+        V = fem.functionspace(msh, ("Lagrange", k, (gdim,)))
+        Q = fem.functionspace(msh, ("Lagrange", k - 1))
+        E = fem.functionspace(msh, (fam, pdeg))
+        EV = fem.functionspace(msh, (fam, pdeg, (gdim,)))
+        self.V, self.Q, self.E, self.EV = V, Q, E, EV
+        self.u = fem.Function(V, name="u")
+        self.p = fem.Function(Q, name="p")
+        self.u_n = fem.Function(V, name="u_n")
+        self.u_nm1 = fem.Function(V, name="u_nm1")
+        self.eps = fem.Function(E, name="eps")
+        self.eps_n = fem.Function(E, name="eps_n")
+        self.eps_nm1 = fem.Function(E, name="eps_nm1")
+        self.beta = fem.Function(E, name="beta")
+        self.vp = fem.Function(EV, name="vp")
+        self.force = fem.Function(EV, name="f")
+        for f_ in (self.eps, self.eps_n, self.eps_nm1):
+            f_.x.array[:] = 1.0
+
+        def const(v: Any) -> fem.Constant:
+            return fem.Constant(msh, PETSc.ScalarType(v))
+
+        self._inv_dt, self._a0, self._a1, self._a2 = const(0.0), const(1.0), const(-1.0), const(0.0)
+        self._e0, self._e1 = const(1.0), const(0.0)
+        self.coefficients = forms.VANSCoefficients(
+            rho=const(rho), eta=const(eta), g=fem.Constant(msh, gvec.astype(PETSc.ScalarType)),
+            eps=self.eps, eps_n=self.eps_n, eps_nm1=self.eps_nm1, beta=self.beta, vp=self.vp,
+            f=self.force, u_n=self.u_n, u_nm1=self.u_nm1, inv_dt=self._inv_dt, a0=self._a0,
+            a1=self._a1, a2=self._a2, e0=self._e0, e1=self._e1, viscosity=self.viscosity,
+        )
+        # 2k + 1 integrates ε u·v exactly for P1 ε (tets: 15 points, triangles: 7 points).
+        qd = quadrature_degree if quadrature_degree is not None else 2 * k + 1 + max(0, pdeg - 1)
+        self.quadrature_degree = qd
+        self.dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": qd})
+        self.ds = ufl.Measure("ds", domain=msh, subdomain_data=facet_tags,
+                              metadata={"quadrature_degree": qd})
+        self._setup_bcs(resolved)
+        self._setup_forms()
+        self._setup_linear_algebra()
+
+    # =====================================================================================
+    # validation helpers
+    # =====================================================================================
+    @staticmethod
+    def _resolve_bcs(msh: dmesh.Mesh, facet_tags: Any, names: dict[str, int],
+                     bcs: Sequence[Any]) -> list[tuple[Any, int, int | None]]:
+        """Check the boundary conditions; return (bc, integer tag, normal axis or None)."""
+        if facet_tags is None or facet_tags.dim != msh.topology.dim - 1:
+            raise ValueError("facet_tags must be MeshTags of dimension tdim - 1")
+        local = np.unique(facet_tags.values).astype(int).tolist()
+        present = set(itertools.chain.from_iterable(msh.comm.allgather(local)))
+        out = []
+        seen: set[int] = set()
+        for bc in bcs:
+            if not isinstance(bc, (NoSlip, FreeSlip, Velocity, Pressure)):
+                raise ValueError(f"unknown boundary condition {bc!r}; use NoSlip, FreeSlip, Velocity, "
+                                 "Pressure")
+            tag = bc.tag
+            if isinstance(tag, str):
+                if tag not in names:
+                    raise ValueError(f"boundary tag name {tag!r} is unknown; known names: "
+                                     f"{sorted(names)}")
+                tag = names[tag]
+            if not isinstance(tag, (int, np.integer)) or int(tag) not in present:
+                raise ValueError(f"boundary tag {bc.tag!r} is not among the facet tags of the mesh "
+                                 f"{sorted(present)}")
+            tag = int(tag)
+            if tag in seen:
+                raise ValueError(f"boundary tag {bc.tag!r} has more than one boundary condition")
+            seen.add(tag)
+            axis = None
+            if isinstance(bc, FreeSlip):
+                axis = VANSSolver._normal_axis(msh, facet_tags, tag, bc.tag)
+            if isinstance(bc, Pressure):
+                if not (_is_number(bc.value) or callable(bc.value)):
+                    raise ValueError(f"Pressure value on {bc.tag!r} must be a number or a callable of "
+                                     f"the UFL coordinate, got {bc.value!r}")
+            if isinstance(bc, Velocity) and not (callable(bc.value) or isinstance(bc.value, fem.Function)):
+                val = np.asarray(bc.value, dtype=float)
+                if val.shape != (msh.geometry.dim,) or not np.all(np.isfinite(val)):
+                    raise ValueError(f"Velocity value on {bc.tag!r} must have {msh.geometry.dim} finite "
+                                     f"components, got {bc.value!r}")
+            out.append((bc, tag, axis))
+        return out
+
+    @staticmethod
+    def _normal_axis(msh: dmesh.Mesh, facet_tags: Any, tag: int, label: Any) -> int:
+        """Axis normal to the (plane) facet group ``tag``; ValueError if not axis-aligned."""
+        fdim = msh.topology.dim - 1
+        facets = facet_tags.find(tag)
+        gdim = msh.geometry.dim
+        lo = np.full(gdim, np.inf)
+        hi = np.full(gdim, -np.inf)
+        if facets.size:
+            nodes = dmesh.entities_to_geometry(msh, fdim, facets)
+            x = msh.geometry.x[nodes.ravel(), :gdim]
+            lo, hi = x.min(axis=0), x.max(axis=0)
+        lo, hi = np.array(lo, dtype=float), np.array(hi, dtype=float)
+        msh.comm.Allreduce(MPI.IN_PLACE, lo, op=MPI.MIN)
+        msh.comm.Allreduce(MPI.IN_PLACE, hi, op=MPI.MAX)
+        spread = hi - lo
+        scale = float(np.max(spread)) if np.max(spread) > 0 else 1.0
+        flat = np.flatnonzero(spread <= 1e-10 * scale)
+        if flat.size != 1:
+            raise ValueError(f"FreeSlip on {label!r}: the facets do not lie in one plane normal to a "
+                             f"coordinate axis (extent per axis {spread.tolist()}); free slip is only "
+                             "implemented on axis-aligned planes")
+        return int(flat[0])
+
+    def _check_fraction(self, f: fem.Function) -> None:
+        n = f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
+        a = f.x.array[:n]
+        lo = self.comm.allreduce(float(a.min()) if a.size else np.inf, op=MPI.MIN)
+        hi = self.comm.allreduce(float(a.max()) if a.size else -np.inf, op=MPI.MAX)
+        if not (lo > 0.0 and hi <= 1.0) or not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"eps (fluid fraction) must lie in (0, 1] everywhere; got min={lo:.6g}, "
+                             f"max={hi:.6g}")
+
+    def _check_nonnegative(self, name: str, f: fem.Function) -> None:
+        n = f.function_space.dofmap.index_map.size_local * f.function_space.dofmap.index_map_bs
+        a = f.x.array[:n]
+        lo = self.comm.allreduce(float(a.min()) if a.size else np.inf, op=MPI.MIN)
+        if not (lo >= 0.0) or not np.all(np.isfinite(a)):
+            raise ValueError(f"{name} must be finite and >= 0 everywhere; got min={lo:.6g}")
+
+    def _check_finite(self, name: str, f: fem.Function) -> None:
+        ok = bool(np.all(np.isfinite(f.x.array)))
+        if not self.comm.allreduce(ok, op=MPI.LAND):
+            raise ValueError(f"{name} must be finite everywhere")
+
+    # =====================================================================================
+    # set-up
+    # =====================================================================================
+    def _setup_bcs(self, resolved: list[tuple[Any, int, int | None]]) -> None:
+        msh, V = self.mesh, self.V
+        fdim = msh.topology.dim - 1
+        msh.topology.create_connectivity(fdim, msh.topology.dim)
+        self.bcs: list[fem.DirichletBC] = []
+        self._timed_bcs: list[tuple[fem.Function, Callable[..., Any]]] = []
+        self._linked_bcs: list[tuple[fem.Function, fem.Function]] = []
+        self._pressure_boundaries: list[tuple[Any, Any]] = []
+        self._pressure_tags: list[int] = []
+        x = ufl.SpatialCoordinate(msh)
+        for bc, tag, axis in resolved:
+            facets = self.facet_tags.find(tag)
+            if isinstance(bc, NoSlip):
+                dofs = fem.locate_dofs_topological(V, fdim, facets)
+                self.bcs.append(fem.dirichletbc(np.zeros(msh.geometry.dim, dtype=PETSc.ScalarType),
+                                                dofs, V))
+            elif isinstance(bc, FreeSlip):
+                dofs = fem.locate_dofs_topological(V.sub(axis), fdim, facets)
+                self.bcs.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs, V.sub(axis)))
+            elif isinstance(bc, Velocity):
+                dofs = fem.locate_dofs_topological(V, fdim, facets)
+                if isinstance(bc.value, fem.Function):
+                    if bc.value.function_space == V:
+                        self.bcs.append(fem.dirichletbc(bc.value, dofs))
+                    else:  # the caller's Function is re-interpolated before every solve
+                        g = fem.Function(V, name=f"u_bc_{tag}")
+                        g.interpolate(bc.value)
+                        self._linked_bcs.append((g, bc.value))
+                        self.bcs.append(fem.dirichletbc(g, dofs))
+                elif callable(bc.value):
+                    g = fem.Function(V, name=f"u_bc_{tag}")
+                    fn = bc.value
+                    timed = _takes_time(fn)
+                    g.interpolate((lambda xx, f=fn: f(xx, self.t)) if timed else fn)
+                    if timed:
+                        self._timed_bcs.append((g, fn))
+                    self.bcs.append(fem.dirichletbc(g, dofs))
+                else:
+                    val = np.asarray(bc.value, dtype=PETSc.ScalarType)
+                    self.bcs.append(fem.dirichletbc(val, dofs, V))
+            elif isinstance(bc, Pressure):
+                p0 = bc.value(x) if callable(bc.value) else fem.Constant(msh, PETSc.ScalarType(bc.value))
+                self._pressure_boundaries.append((self.ds(tag), p0))
+                self._pressure_tags.append(tag)
+        self.closed = not self._pressure_boundaries
+
+    def _setup_forms(self) -> None:
+        c, msh = self.coefficients, self.mesh
+        W = ufl.MixedFunctionSpace(self.V, self.Q)
+        v, q = ufl.TestFunctions(W)
+        du, dp = ufl.TrialFunctions(W)
+        F = forms.residual(self.model, self.convection, c, self.u, self.p, v, q, self.dx,
+                           self._pressure_boundaries)
+        J = ufl.derivative(F, self.u, du) + ufl.derivative(F, self.p, dp)
+        self._F_ufl = F
+        self.F_form = fem.form(ufl.extract_blocks(F))
+        self.J_form = fem.form(ufl.extract_blocks(J))
+        self.storage_form = fem.form(forms.mass_storage(c, self.dx))
+        self.outflow_form = fem.form(forms.boundary_outflow(c, self.u, ufl.Measure("ds", domain=msh)))
+        one = fem.Constant(msh, PETSc.ScalarType(1.0))
+        self._volume = msh.comm.allreduce(fem.assemble_scalar(fem.form(one * ufl.dx(domain=msh))),
+                                          op=MPI.SUM)
+        self._p_int_form = fem.form(self.p * ufl.dx(domain=msh))
+        self._force_w = fem.Function(self.V, name="w_force")
+        self._force_form = None
+        self._force_exprs: dict[str, Any] = {}
+
+    def _schur_forms(self) -> tuple[Any, Any]:
+        """Weighted pressure mass and Laplacian forms of the Cahouet–Chabard preconditioner."""
+        c = self.coefficients
+        p, q = ufl.TrialFunction(self.Q), ufl.TestFunction(self.Q)
+        eta_eff = forms.effective_viscosity(c)
+        w_v = c.eps / eta_eff
+        eps_g = c.eps if self.model == "A" else 1.0
+        beta_t = c.beta if self.model == "A" else c.beta / c.eps
+        # c_r floor: 1e-12 of the viscous scale η/D² keeps the weight finite where c_r = 0.
+        diam = self._volume ** (1.0 / self.mesh.geometry.dim)
+        floor = fem.Constant(self.mesh, PETSc.ScalarType(1e-12 * self.eta_value / diam**2))
+        c_r = c.rho * c.eps * c.a0 * c.inv_dt + beta_t + floor
+        w_r = c.eps * eps_g / c_r
+        mass = w_v * p * q * self.dx
+        lap = w_r * ufl.inner(ufl.grad(p), ufl.grad(q)) * self.dx
+        if self.closed:  # shift the constant mode (S is singular there; FGMRES removes it)
+            lap += 1e-2 * w_r / diam**2 * p * q * self.dx
+        return fem.form(mass), fem.form(lap)
+
+    def _setup_linear_algebra(self) -> None:
+        self.A = fpetsc.create_matrix(self.J_form, kind="mpi")
+        spaces = [self.V, self.Q]
+        self.b = fpetsc.create_vector(spaces, kind="mpi")
+        self.x = fpetsc.create_vector(spaces, kind="mpi")
+        self.dx_vec = fpetsc.create_vector(spaces, kind="mpi")
+        self._blocks = self.b.getAttr("_blocks")
+        nu = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
+        npl = self.Q.dofmap.index_map.size_local
+        rstart = self.A.getOwnershipRange()[0]
+        self.is_u = PETSc.IS().createStride(nu, rstart, 1, comm=self.comm)
+        self.is_p = PETSc.IS().createStride(npl, rstart + nu, 1, comm=self.comm)
+        self.is_u.setBlockSize(self.mesh.geometry.dim)
+        self.nullspace = None
+        if self.closed:
+            ns = self.A.createVecRight()
+            ns.set(0.0)
+            ns.array[nu:nu + npl] = 1.0
+            ns.normalize()
+            self.nullspace = PETSc.NullSpace().create(vectors=[ns], comm=self.comm)
+            self.A.setNullSpace(self.nullspace)
+            self.A.setTransposeNullSpace(self.nullspace)
+            self._ns_vec = ns
+        ksp = PETSc.KSP().create(self.comm)
+        ksp.setOperators(self.A)
+        ksp.setOptionsPrefix(self.prefix)
+        opts = PETSc.Options()
+        opts.prefixPush(self.prefix)
+        for key, val in self.petsc_options.items():
+            opts[key] = "" if val is None else val
+        opts.prefixPop()
+        ksp.setFromOptions()
+        self.ksp = ksp
+        self.schur = None
+        pc = ksp.getPC()
+        if pc.getType() == PETSc.PC.Type.FIELDSPLIT:
+            self.is_u.compose("nearnullspace", self._rigid_body_modes())
+            pc.setFieldSplitIS(("u", self.is_u), ("p", self.is_p))
+            if self.petsc_options.get("fieldsplit_p_pc_type") == "python":
+                mform, lform = self._schur_forms()
+                self._mass_form, self._lap_form = mform, lform
+                M = fpetsc.create_matrix(mform)
+                L = fpetsc.create_matrix(lform)
+                self._p_bcs = []
+                if self._pressure_tags:
+                    fdim = self.mesh.topology.dim - 1
+                    facets = np.concatenate([self.facet_tags.find(t) for t in self._pressure_tags])
+                    dofs = fem.locate_dofs_topological(self.Q, fdim, facets)
+                    self._p_bcs = [fem.dirichletbc(PETSc.ScalarType(0.0), dofs, self.Q)]
+                self.schur = preconditioners.SchurContext(mass=M, laplacian=L)
+                preconditioners.register(self.prefix, self.schur)
+
+    def _rigid_body_modes(self) -> Any:
+        """Orthonormal rigid-body modes of the velocity space (near-null space for GAMG)."""
+        V = self.V
+        gdim = self.mesh.geometry.dim
+        n = V.dofmap.index_map.size_local
+        xyz = V.tabulate_dof_coordinates()[:n, :gdim]
+        modes = []
+        for k in range(gdim):
+            m = np.zeros((n, gdim))
+            m[:, k] = 1.0
+            modes.append(m)
+        if gdim == 2:
+            modes.append(np.column_stack([-xyz[:, 1], xyz[:, 0]]))
+        else:
+            x, y, z = xyz.T
+            zero = np.zeros(n)
+            modes += [np.column_stack([-y, x, zero]), np.column_stack([zero, -z, y]),
+                      np.column_stack([z, zero, -x])]
+        vecs = []
+        for m in modes:
+            v = PETSc.Vec().createMPI((n * gdim, PETSc.DECIDE), bsize=gdim, comm=self.comm)
+            v.setArray(m.ravel())
+            vecs.append(v)
+        for i, v in enumerate(vecs):  # modified Gram-Schmidt
+            for w in vecs[:i]:
+                v.axpy(-v.dot(w), w)
+            v.normalize()
+        return PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+
+    # =====================================================================================
+    # particle fields
+    # =====================================================================================
+    def _assign(self, target: fem.Function, value: Any, name: str) -> None:
+        if value is None:
+            return
+        bs = target.function_space.dofmap.index_map_bs
+        n_owned = target.function_space.dofmap.index_map.size_local * bs
+        if isinstance(value, fem.Function):
+            if value.function_space == target.function_space:
+                target.x.array[:] = value.x.array
+            else:
+                target.interpolate(value)
+        elif _is_number(value):
+            target.x.array[:] = float(value)
+        elif callable(value):
+            target.interpolate(value)
+        else:
+            arr = np.asarray(value, dtype=float)
+            if bs > 1 and arr.shape == (bs,):
+                target.x.array.reshape(-1, bs)[:] = arr
+            elif arr.ndim == 1 and arr.size == target.x.array.size:
+                target.x.array[:] = arr
+            elif arr.ndim == 1 and arr.size == n_owned:
+                target.x.array[:n_owned] = arr
+                target.x.scatter_forward()
+            else:
+                raise ValueError(f"{name}: cannot assign an array of shape {arr.shape} to a field with "
+                                 f"{n_owned} owned values (block size {bs})")
+
+    def set_particle_fields(self, eps: Any = None, beta: Any = None, vp: Any = None,
+                            force: Any = None) -> None:
+        """Set the particle fields at the new time level t^{n+1} (before :meth:`step`).
+
+        Each argument may be None (unchanged), a number (or a gdim-vector for ⟨v⟩_p and f), a
+        dolfinx Function (copied if in the solver's space, interpolated otherwise), a callable f(x)
+        or an array of dof values (owned or owned + ghosts). Values are validated on all ranks.
+
+        Args:
+            eps: fluid fraction ε ∈ (0, 1] [-].
+            beta: drag coefficient β ≥ 0 [kg m⁻³ s⁻¹] (the closure's β; model B divides it by ε).
+            vp: mean particle velocity ⟨v⟩_p [m s⁻¹].
+            force: explicit force density on the fluid [N m⁻³].
+
+        Raises:
+            ValueError: ε outside (0, 1], β < 0 or non-finite values.
+        """
+        self._assign(self.eps, eps, "eps")
+        self._assign(self.beta, beta, "beta")
+        self._assign(self.vp, vp, "vp")
+        self._assign(self.force, force, "force")
+        self.fields_updated(eps is not None, beta is not None, vp is not None, force is not None)
+
+    def fields_updated(self, eps: bool = True, beta: bool = True, vp: bool = True,
+                       force: bool = True) -> None:
+        """Validate the particle fields after writing into ``solver.eps.x.array`` etc. directly."""
+        if eps:
+            self._check_fraction(self.eps)
+        if beta:
+            self._check_nonnegative("beta", self.beta)
+        if vp:
+            self._check_finite("vp", self.vp)
+        if force:
+            self._check_finite("force", self.force)
+
+    def initialise(self, u: Any = None, eps: Any = None, p: Any = None, t: float = 0.0) -> None:
+        """Set the initial state: u⁰ (also uⁿ⁻¹), ε⁰ (also the new level and εⁿ⁻¹), p⁰, t⁰.
+
+        The next :meth:`step` is a BDF1 step. Omitted arguments keep their current values.
+        """
+        if not (_is_number(t) and math.isfinite(t)):
+            raise ValueError(f"t must be a finite number, got {t!r}")
+        if eps is not None:
+            self._assign(self.eps, eps, "eps")
+            self._check_fraction(self.eps)
+        if u is not None:
+            self._assign(self.u, u, "u")
+            self._check_finite("u", self.u)
+        if p is not None:
+            self._assign(self.p, p, "p")
+        for dst in (self.eps_n, self.eps_nm1):
+            dst.x.array[:] = self.eps.x.array
+        for dst in (self.u_n, self.u_nm1):
+            dst.x.array[:] = self.u.x.array
+        self.t = float(t)
+        self.n_steps = 0
+        self._dt_prev = None
+        self._history_ready = True
+
+    # =====================================================================================
+    # solving
+    # =====================================================================================
+    @property
+    def num_dofs(self) -> int:
+        """Global number of unknowns (velocity + pressure)."""
+        return (self.V.dofmap.index_map.size_global * self.V.dofmap.index_map_bs
+                + self.Q.dofmap.index_map.size_global)
+
+    def _set_time_coefficients(self, dt: float) -> None:
+        first = self.n_steps == 0 or self._dt_prev is None
+        if self.time_scheme == "bdf1" or first:
+            a, e = (1.0, -1.0, 0.0), (1.0, 0.0)
+        else:
+            w = dt / self._dt_prev
+            a = ((1 + 2 * w) / (1 + w), -(1 + w), w * w / (1 + w))
+            e = (1 + w, -w)
+        self._inv_dt.value = 1.0 / dt
+        self._a0.value, self._a1.value, self._a2.value = a
+        self._e0.value, self._e1.value = e
+
+    def step(self, dt: float) -> StepInfo:
+        """Advance from t to t + dt with the particle fields currently set (those of t + dt).
+
+        Args:
+            dt: time step Δt [s] (> 0).
+
+        Returns:
+            StepInfo of the step.
+
+        Raises:
+            ValueError: dt ≤ 0 or not finite.
+            RuntimeError: the nonlinear iteration did not converge.
+        """
+        dt = _positive("dt", dt)
+        if not self._history_ready:
+            self.initialise(eps=None, u=None, t=self.t)
+        self._set_time_coefficients(dt)
+        t_new = self.t + dt
+        for g, fn in self._timed_bcs:
+            g.interpolate(lambda xx, f=fn: f(xx, t_new))
+        info = self._solve(picard=False)
+        info.dt, info.t = dt, t_new
+        self.u_nm1.x.array[:] = self.u_n.x.array
+        self.u_n.x.array[:] = self.u.x.array
+        self.eps_nm1.x.array[:] = self.eps_n.x.array
+        self.eps_n.x.array[:] = self.eps.x.array
+        self.t = t_new
+        self._dt_prev = dt
+        self.n_steps += 1
+        self.last_info = info
+        return info
+
+    def solve_steady(self) -> StepInfo:
+        """Solve the steady problem (∂/∂t terms dropped) with the current fields.
+
+        Newton for ``convection="newton"``, Picard (u* = previous iterate) for "extrapolated", one
+        linear solve for "none". The state (u, p) is the initial guess; the time history is not touched
+        except that uⁿ is used as the Picard advecting velocity.
+        """
+        self._inv_dt.value = 0.0
+        self._a0.value, self._a1.value, self._a2.value = 1.0, -1.0, 0.0
+        self._e0.value, self._e1.value = 1.0, 0.0
+        saved = self.u_n.x.array.copy()
+        try:
+            info = self._solve(picard=self.convection == "extrapolated")
+        finally:
+            self.u_n.x.array[:] = saved
+        info.dt, info.t = 0.0, self.t
+        self.last_info = info
+        return info
+
+    def _assemble_residual(self) -> None:
+        b, x = self.b, self.x
+        b.setAttr("_blocks", self._blocks)
+        x.setAttr("_blocks", self._blocks)
+        with b.localForm() as bl:
+            bl.set(0.0)
+        fpetsc.assemble_vector(b, self.F_form)
+        bcs1 = fem.bcs_by_block(fem.extract_function_spaces(self.J_form, 1), self.bcs)
+        fpetsc.apply_lifting(b, self.J_form, bcs=bcs1, x0=x, alpha=-1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        bcs0 = fem.bcs_by_block(fem.extract_function_spaces(self.F_form), self.bcs)
+        fpetsc.set_bc(b, bcs0, x0=x, alpha=-1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+
+    def _assemble_operators(self) -> None:
+        self.A.zeroEntries()
+        fpetsc.assemble_matrix(self.A, self.J_form, bcs=self.bcs)
+        self.A.assemble()
+        if self.schur is not None:
+            M, L = self.schur.mass, self.schur.laplacian
+            M.zeroEntries()
+            fpetsc.assemble_matrix(M, self._mass_form)
+            M.assemble()
+            L.zeroEntries()
+            fpetsc.assemble_matrix(L, self._lap_form, bcs=self._p_bcs)
+            L.assemble()
+
+    def _normalise_pressure(self) -> None:
+        if not self.closed:
+            return
+        mean = self.comm.allreduce(fem.assemble_scalar(self._p_int_form), op=MPI.SUM) / self._volume
+        self.p.x.array[:] += self.pressure_mean - mean
+
+    def _solve(self, picard: bool) -> StepInfo:
+        for g, src in self._linked_bcs:
+            g.interpolate(src)
+        linear = self.convection != "newton" and not picard
+        t_asm = t_sol = 0.0
+        its: list[int] = []
+        incs: list[float] = []
+        res: list[float] = []
+        converged = False
+        for _ in range(self.nonlinear_max_it):
+            fpetsc.assign([self.u, self.p], self.x)
+            t0 = time.perf_counter()
+            self._assemble_residual()
+            self._assemble_operators()
+            if self.nullspace is not None:
+                self.nullspace.remove(self.b)
+            t1 = time.perf_counter()
+            self.ksp.solve(self.b, self.dx_vec)
+            t2 = time.perf_counter()
+            t_asm += t1 - t0
+            t_sol += t2 - t1
+            its.append(max(1, self.ksp.getIterationNumber()))
+            res.append(float(self.ksp.getResidualNorm()))
+            self.x.axpy(-1.0, self.dx_vec)
+            self.x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+            fpetsc.assign(self.x, [self.u, self.p])
+            self._normalise_pressure()
+            inc = self.dx_vec.norm()
+            incs.append(inc)
+            if picard:
+                self.u_n.x.array[:] = self.u.x.array
+            if linear:
+                converged = True
+                break
+            fpetsc.assign([self.u, self.p], self.x)
+            if inc <= self.nonlinear_rtol * max(self.x.norm(), 1e-300):
+                converged = True
+                break
+        if not converged:
+            raise RuntimeError(f"VANS nonlinear iteration did not converge in {self.nonlinear_max_it} "
+                               f"iterations; increments {incs}")
+        storage = self.comm.allreduce(fem.assemble_scalar(self.storage_form), op=MPI.SUM)
+        outflow = self.comm.allreduce(fem.assemble_scalar(self.outflow_form), op=MPI.SUM)
+        mass = MassBalance(float(storage), float(outflow), float(storage + outflow))
+        return StepInfo(self.t, 0.0, len(incs), its, t_asm, t_sol, mass, incs, res)
+
+    # =====================================================================================
+    # outputs for the coupling and for validation
+    # =====================================================================================
+    def force_density_terms(self) -> dict[str, Any]:
+        """UFL expressions of the fluid → particle force densities (see forms.particle_force_terms)."""
+        return forms.particle_force_terms(self.model, self.coefficients, self.u, self.p)
+
+    def force_fields(self, element: tuple[str, int] = ("DG", 0)) -> dict[str, fem.Function]:
+        """Interpolate ``grad_p``, ``div_tau`` and ``per_volume`` into vector Functions (compiled once).
+
+        Args:
+            element: (family, degree) of the output space (DG0: one value per cell).
+
+        Returns:
+            dict name → Function, refreshed from the current (u, p).
+        """
+        key = f"{element[0]}{element[1]}"
+        if key not in self._force_exprs:
+            Vf = fem.functionspace(self.mesh, (element[0], element[1], (self.mesh.geometry.dim,)))
+            pts = Vf.element.interpolation_points
+            terms = self.force_density_terms()
+            self._force_exprs[key] = {
+                name: (fem.Expression(terms[name], pts), fem.Function(Vf, name=name))
+                for name in ("grad_p", "div_tau", "per_volume")
+            }
+        out = {}
+        for name, (expr, fn) in self._force_exprs[key].items():
+            fn.interpolate(expr)
+            out[name] = fn
+        return out
+
+    def boundary_force(self, tag: int | str) -> np.ndarray:
+        """Force of the fluid on a no-slip/velocity boundary by the volume-integral method [N] (N/m 2D).
+
+        F_k = −R(u, p; w_k) with w_k = e_k on the facets of ``tag`` and 0 at every other dof, R the
+        momentum residual with the pressure term integrated by parts (John 2004, Int. J. Numer. Meth.
+        Fluids 44, 777). In model A this is ∮ ε σ n_body ds.
+        """
+        if isinstance(tag, str):
+            if tag not in self.facet_names:
+                raise ValueError(f"boundary tag name {tag!r} is unknown; known names: "
+                                 f"{sorted(self.facet_names)}")
+            tag = self.facet_names[tag]
+        if self._force_form is None:
+            self._force_form = fem.form(forms.force_functional(
+                self.model, self.convection, self.coefficients, self.u, self.p, self._force_w, self.dx))
+        fdim = self.mesh.topology.dim - 1
+        facets = self.facet_tags.find(int(tag))
+        out = np.zeros(self.mesh.geometry.dim)
+        for k in range(self.mesh.geometry.dim):
+            self._force_w.x.array[:] = 0.0
+            dofs = fem.locate_dofs_topological(self.V.sub(k), fdim, facets)
+            self._force_w.x.array[dofs] = 1.0
+            self._force_w.x.scatter_forward()
+            out[k] = self.comm.allreduce(fem.assemble_scalar(self._force_form), op=MPI.SUM)
+        return out
+
+    def pressure_at(self, points: np.ndarray) -> np.ndarray:
+        """Pressure at points (N, 3) [Pa], the same on every rank."""
+        from vansfem.vans.pointeval import evaluate
+
+        return evaluate(self.p, points)[:, 0]
+
+    def destroy(self) -> None:
+        """Release PETSc objects and the preconditioner registration."""
+        preconditioners.unregister(self.prefix)
+        for obj in (self.ksp, self.A, self.b, self.x, self.dx_vec):
+            obj.destroy()
+        opts = PETSc.Options()
+        for key in self.petsc_options:
+            name = f"{self.prefix}{key}"
+            if opts.hasName(name):
+                opts.delValue(name)
+
+
+def _takes_time(fn: Callable[..., Any]) -> bool:
+    import inspect
+
+    try:
+        params = inspect.signature(fn).parameters
+    except (TypeError, ValueError):
+        return False
+    return len([p for p in params.values() if p.default is inspect.Parameter.empty]) >= 2
+
