@@ -1,10 +1,13 @@
-# vansfem: every target bootstraps .venv on first use, from a Python >= 3.12 found on this machine.
+# vansfem: every target bootstraps .venv on first use, from a Python >= 3.12 found on this machine,
+# and installs exactly the wheels of requirements.lock (versions and hashes; `make lock` refreshes it).
 SHELL := /bin/bash
 VENV  := .venv
 PY    := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
+LOCK  := requirements.lock
+UV    := uv==0.13.15
 
-.PHONY: demo demo-dry test test-slow bench lint venv clean-venv
+.PHONY: demo demo-dry test test-slow bench lint lock numbers venv clean-venv
 
 # An executable python3.13 / python3.12 that actually runs (pyenv shims that refuse do not count),
 # then the versions installed under pyenv.
@@ -14,7 +17,7 @@ find_python = for c in python3.13 python3.12 \
 	  if $$c -c 'import sys; sys.exit(0 if sys.version_info >= (3, 12) else 1)' >/dev/null 2>&1; then \
 	    command -v $$c 2>/dev/null || echo $$c; break; fi; done
 
-$(STAMP): pyproject.toml
+$(STAMP): pyproject.toml $(LOCK)
 	@set -e; if [ ! -x $(PY) ]; then \
 	  base=$$($(find_python)); \
 	  if [ -z "$$base" ]; then \
@@ -23,8 +26,8 @@ $(STAMP): pyproject.toml
 	    exit 1; fi; \
 	  echo "creating $(VENV) with $$base"; \
 	  $$base -m venv $(VENV); fi
-	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -e '.[test]'
+	$(PY) -m pip install -q --require-hashes -r $(LOCK)
+	$(PY) -m pip install -q --no-deps --no-build-isolation -e .
 	@touch $(STAMP)
 
 venv: $(STAMP)
@@ -48,6 +51,13 @@ bench: $(STAMP)
 	$(PY) benchmarks/dem_throughput.py --scene settled-bed-1000
 	$(PY) benchmarks/vans_solver.py --quick
 	$(PY) benchmarks/coupled_step.py --steps 50
+
+# The lock: every wheel of the [test] extra (which pulls [fluid]) and the build backend, for Python 3.12+
+# on any platform, with hashes. Commit the result; a fresh machine installs exactly that.
+lock: $(STAMP)
+	$(PY) -m pip install -q $(UV)
+	echo "setuptools>=77" | $(VENV)/bin/uv pip compile pyproject.toml - --extra test --generate-hashes \
+	  --universal --python-version 3.12 --no-header -o $(LOCK)
 
 clean-venv:
 	rm -rf $(VENV)
