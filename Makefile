@@ -52,6 +52,10 @@ bench: $(STAMP)
 	$(PY) benchmarks/vans_solver.py --quick
 	$(PY) benchmarks/coupled_step.py --steps 50
 
+# The measured numbers the README and docs quote: docs/measured.md (ARGS="--all" adds the demo and suite).
+numbers: $(STAMP)
+	$(PY) benchmarks/numbers.py $(ARGS)
+
 # The lock: every wheel of the [test] extra (which pulls [fluid]) and the build backend, for Python 3.12+
 # on any platform, with hashes. Commit the result; a fresh machine installs exactly that.
 lock: $(STAMP)
