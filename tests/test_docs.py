@@ -3,8 +3,9 @@
 - every `path.py:name` (or `path.py:Class.method`) in docs/equations.md names a file of the repository
   that defines that top-level name (or that method of that class), read with ast (nothing imported);
 - every repository path that docs/references.md gives as a place of use exists;
-- no tracked file names the external design note or the seed's file, nor a path into ../shared: a
-  user of the repository never gets them (docs/design.md and docs/references.md replace them);
+- no tracked file names the external design note or the seed's file, nor a path into the shared folder
+  beside the checkout: a user of the repository never gets them (docs/design.md and docs/references.md
+  replace them);
 - every relative markdown link (and image) in docs/*.md and README.md points to an existing file.
 
 Pure standard library: fast, no dolfinx.
