@@ -5,6 +5,12 @@ A scene is given either in physical units or by the dimensionless groups of docs
 run stores beside its outputs. Every physics term is opt-in: a scene with ``fluid.model = "none"`` is a
 dry DEM run and never imports dolfinx.
 
+The sections are strict pydantic dataclasses (`vansfem.runs.schema`): types, finite values and ranges
+are declared on the fields; the rules that span fields (`vansfem.runs.limits`: the restitution the DEM
+step can integrate, the φ_i the preparation reaches, the projected φ the coupling tolerates) are checked
+on construction. Every failure is a `SceneError` naming the field, its value and the allowed range.
+docs/reliability.md lists every bad input tried and its message.
+
 Definitions (Courrech du Pont et al. 2003, docs/design.md §2):
     St = √(ρ_p Δρ g d³) / (18 √2 η),   r = √(ρ_p / ρ_f),   Δρ = ρ_p − ρ_f,   a = H_i / L_i.
 """
@@ -13,12 +19,17 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import sys
 import tomllib
-from dataclasses import dataclass, field
+from collections.abc import Mapping
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, ClassVar, Literal
 
-import numpy as np
+from pydantic import BeforeValidator, Field
+
+from vansfem.runs import limits
+from vansfem.runs.schema import Int, Real, SceneError, check, section
 
 __all__ = [
     "ContactParameters",
@@ -29,21 +40,14 @@ __all__ = [
     "Scene",
     "SceneError",
     "TimeParameters",
+    "describe",
     "ibm_cost",
     "load_scene",
+    "memory_estimate",
     "stokes_number",
     "taylor_hood_box_dofs",
     "viscosity_from_stokes",
 ]
-
-
-class SceneError(ValueError):
-    """A scene that cannot be run: names the parameter, its value and the allowed range."""
-
-
-def _check(name: str, value: Any, ok: bool, allowed: str) -> None:
-    if not ok:
-        raise SceneError(f"{name} = {value!r} is out of range: allowed {allowed}")
 
 
 def stokes_number(rho_p: float, rho_f: float, eta: float, d: float, g: float = 9.81) -> float:
@@ -72,24 +76,20 @@ def relaxation_time(rho_p: float, d: float, eta: float, phi: float, xi: float, m
     return tau * (1.0 - phi) if model == "B" else tau
 
 
-# The loosest φ_i the column preparation (dem.packing, default options) reaches against the run's
-# friction μ_p, measured with a = 0.5, L_i = 16 d, L_z = 5 d (docs/dem.md): the final relaxation under
-# the run's own friction compacts any looser deposit to about this.
-_LOOSEST = ((0.0, 0.637), (0.1, 0.611), (0.5, 0.574), (1.0, 0.567), (5.0, 0.563))
-
-
 def loosest_solid_fraction(friction: float) -> float:
-    """The loosest φ_i a column with contact friction μ_p can be prepared at (measured table)."""
-    mu, phi = zip(*_LOOSEST, strict=True)
-    return float(np.interp(friction, mu, phi))
+    """The loosest φ_i admitted with friction μ_p (`vansfem.runs.limits.loosest_admitted_fraction`)."""
+    return limits.loosest_admitted_fraction(friction)
 
 
 PREPARATION_MINIMUM = (8.0, 6.0)
 """(L_i/d, H_i/d): the smallest column `dem.packing.ColumnSpec` prepares (φ_i is measured ≥ 2 d from
 the walls, the floor and the surface)."""
 
+MAX_TANK_LENGTH = 100.0
+"""L_x/L_i ≤ 100: a bounded tank (the runout of the seed's collapses is below 3 L_i)."""
 
-@dataclass(frozen=True)
+
+@section("geometry")
 class GeometryParameters:
     """The column and the tank (seed §1.3): column L_i × H_i × L_z in a tank L_x × L_y × L_z.
 
@@ -99,15 +99,23 @@ class GeometryParameters:
             the preparation builds (L_i/d >= 8, H_i/d >= 6; `PREPARATION_MINIMUM`) are cut from the
             smallest preparable column of the same a, L_z and φ_i (`vansfem.runs.ibm_collapse`).
         depth: L_z/d, periodic spanwise depth in grain diameters, [3, 200].
-        tank_length: L_x/L_i, ≥ 1 (seed: ≈ 3).
-        tank_height: L_y/L_i, > a (seed: ≈ 0.8).
+        tank_length: L_x/L_i, [1, 100] (seed: ≈ 3).
+        tank_height: L_y/L_i, (a, 100] (seed: ≈ 0.8).
     """
 
-    aspect_ratio: float = 0.5
-    column_length: float = 16.0
-    depth: float = 5.0
-    tank_length: float = 3.0
-    tank_height: float = 0.8
+    aspect_ratio: Real(gt=0, le=4, description="a = H_i/L_i") = 0.5
+    column_length: Real(ge=4, le=200, unit="d", description="L_i/d") = 16.0
+    depth: Real(ge=3, le=200, unit="d", description="L_z/d, periodic") = 5.0
+    tank_length: Real(ge=1, le=MAX_TANK_LENGTH, unit="L_i", description="L_x/L_i") = 3.0
+    tank_height: Real(gt=0, le=100, unit="L_i", description="L_y/L_i, above aspect_ratio") = 0.8
+
+    def __post_init__(self) -> None:
+        h = self.aspect_ratio * self.column_length
+        check("geometry.aspect_ratio × column_length", h, h >= 2,
+              ">= 2 (H_i/d; below 6 the column is cut from a preparable one, see column_length)")
+        check("geometry.tank_height", self.tank_height, self.tank_height > self.aspect_ratio,
+              f"({self.aspect_ratio:g}, 100] L_i for geometry.aspect_ratio = {self.aspect_ratio:g}",
+              "the column must fit under the lid")
 
     @property
     def needs_cut(self) -> bool:
@@ -116,79 +124,83 @@ class GeometryParameters:
                 or self.aspect_ratio * self.column_length < PREPARATION_MINIMUM[1])
 
     def validate(self) -> None:
-        """Raise `SceneError` for out-of-range geometry."""
-        _check("geometry.aspect_ratio", self.aspect_ratio, 0 < self.aspect_ratio <= 4, "(0, 4]")
-        _check("geometry.column_length", self.column_length, 4 <= self.column_length <= 200,
-               "[4, 200] grain diameters")
-        _check("geometry.depth", self.depth, 3 <= self.depth <= 200, "[3, 200] grain diameters")
-        _check("geometry.aspect_ratio × column_length", self.aspect_ratio * self.column_length,
-               self.aspect_ratio * self.column_length >= 2,
-               ">= 2 (H_i/d; below 6 the column is cut from a preparable one, see column_length)")
-        _check("geometry.tank_length", self.tank_length, self.tank_length >= 1, ">= 1 (L_x/L_i)")
-        _check("geometry.tank_height", self.tank_height, self.tank_height > self.aspect_ratio,
-               f"> aspect_ratio = {self.aspect_ratio} (the column must fit under the lid)")
+        """Raise `SceneError` for out-of-range geometry (checked on construction too)."""
+        dataclasses.replace(self)
 
 
-@dataclass(frozen=True)
+@section("particles")
 class ParticleParameters:
     """Grains: diameter d [m], density ρ_p [kg/m³] (or r with the fluid), φ_i, polydispersity.
 
     Attributes:
         diameter: d [m], (0, 0.1].
-        density: ρ_p [kg/m³] (glass: 2500); with a fluid given by r, ρ_f = ρ_p / r².
-        solid_fraction: φ_i of the prepared column, [0.55, 0.62] (the preparation protocol's range).
+        density: ρ_p [kg/m³] (glass: 2500), (0, 1e5]; with a fluid given by r, ρ_f = ρ_p / r².
+        solid_fraction: φ_i of the prepared column, [0.55, 0.62], and no looser than the preparation
+            reaches with the scene's friction (`vansfem.runs.limits.loosest_admitted_fraction`).
         polydispersity: relative half-width of the uniform radius distribution, [0, 0.2].
-        seed: random seed of the column preparation.
+        seed: random seed of the column preparation, an integer >= 0.
     """
 
-    diameter: float = 150e-6
-    density: float = 2500.0
-    solid_fraction: float = 0.58
-    polydispersity: float = 0.05
-    seed: int = 1
+    diameter: Real(gt=0, le=0.1, unit="m", description="d") = 150e-6
+    density: Real(gt=0, le=1e5, unit="kg/m^3", description="rho_p") = 2500.0
+    solid_fraction: Real(ge=0.55, le=0.62, description="phi_i of the prepared column") = 0.58
+    polydispersity: Real(ge=0, le=0.2, description="radii uniform in [1 - p, 1 + p] d/2") = 0.05
+    seed: Int(ge=0, le=2**32 - 1, description="seed of the column preparation") = 1
 
     def validate(self) -> None:
-        """Raise `SceneError` for out-of-range particle parameters."""
-        _check("particles.diameter", self.diameter, 0 < self.diameter <= 0.1, "(0, 0.1] m")
-        _check("particles.density", self.density, self.density > 0, "> 0 kg/m^3")
-        _check("particles.solid_fraction", self.solid_fraction,
-               0.55 <= self.solid_fraction <= 0.62,
-               "[0.55, 0.62] (what the column preparation can reach with polydisperse spheres)")
-        _check("particles.polydispersity", self.polydispersity, 0 <= self.polydispersity <= 0.2,
-               "[0, 0.2]")
+        """Raise `SceneError` for out-of-range particle parameters (checked on construction too)."""
+        dataclasses.replace(self)
 
 
-@dataclass(frozen=True)
+HERTZ_REASON = ("the collapse runners build only the linear law from a scene (k_n from max_overlap); "
+                "the Hertz law of dem.contact needs a Young modulus and a Poisson ratio, which a scene "
+                "does not have yet")
+
+
+def _refuse_hertz(value: Any) -> Any:
+    if value == "hertz":
+        raise SceneError(f"contact.law = 'hertz' is not supported: allowed 'linear' ({HERTZ_REASON})")
+    return value
+
+
+@section("contact")
 class ContactParameters:
     """Solid contact (DEM): law, stiffness, restitution e, friction μ_p.
 
     Attributes:
-        law: "linear" (spring–dashpot) or "hertz".
+        law: "linear" (spring–dashpot); "hertz" is refused (`HERTZ_REASON`).
         max_overlap: δ/d expected at the floor under the weight of the column, (0, 0.05]; the
             normal stiffness follows from it, k_n = m g (H_i/d) / (max_overlap · d) (linear law), so
             that a scene is stiff enough whatever its grain size.
-        restitution: e in (0, 1].
-        friction: μ_p >= 0.
-        dt_safety: the DEM step is t_c / dt_safety, >= 5.
+        restitution: e in [e_min, 1], where e_min(dt_safety) is the smallest e whose contact the DEM
+            step does not amplify (`vansfem.runs.limits.restitution_limit`: 0.0054 at dt_safety = 20).
+        friction: μ_p in [0, 10].
+        dt_safety: the DEM step is t_c / dt_safety, [5, 1000].
     """
 
-    law: str = "linear"
-    max_overlap: float = 1e-3
-    restitution: float = 0.9
-    friction: float = 0.5
-    dt_safety: float = 20.0
+    law: Annotated[Literal["linear"], BeforeValidator(_refuse_hertz)] = "linear"
+    max_overlap: Real(gt=0, le=0.05, unit="d", description="delta/d under the column's weight") = 1e-3
+    restitution: Real(gt=0, le=1, description="e, above the limit of the DEM step") = 0.9
+    friction: Real(ge=0, le=10, description="mu_p") = 0.5
+    dt_safety: Real(ge=5, le=1000, description="t_c/dt") = 20.0
+
+    def __post_init__(self) -> None:
+        e_min = limits.restitution_limit(self.dt_safety)
+        if self.restitution < e_min:
+            normal, tangential = limits.contact_amplification(self.restitution, self.dt_safety)
+            raise SceneError(
+                f"contact.restitution = {self.restitution:g} is out of range for contact.dt_safety = "
+                f"{self.dt_safety:g}: allowed [{e_min:.3g}, 1] (the dashpot's damping ratio "
+                f"zeta = -ln e/sqrt(pi^2 + ln^2 e) = {limits.damping_ratio(self.restitution):.3f} makes "
+                f"the velocity-Verlet step at dt = t_c/{self.dt_safety:g} amplify a contact by "
+                f"{max(normal, tangential):.3g} per step, so the run gains energy; raise dt_safety or e)")
 
     def validate(self) -> None:
-        """Raise `SceneError` for out-of-range contact parameters."""
-        _check("contact.law", self.law, self.law in ("linear", "hertz"), "'linear' or 'hertz'")
-        _check("contact.max_overlap", self.max_overlap, 0 < self.max_overlap <= 0.05, "(0, 0.05]")
-        _check("contact.restitution", self.restitution, 0 < self.restitution <= 1, "(0, 1]")
-        _check("contact.friction", self.friction, self.friction >= 0, ">= 0")
-        _check("contact.dt_safety", self.dt_safety, self.dt_safety >= 5,
-               ">= 5 (dt <= t_c/5 is the stability limit)")
+        """Raise `SceneError` for out-of-range contact parameters (checked on construction too)."""
+        dataclasses.replace(self)
 
 
-@dataclass(frozen=True)
+@section("fluid")
 class FluidParameters:
     """The interstitial fluid: VANS (models A, B; which terms are on) or resolved IBM ("ibm").
 
@@ -197,10 +209,10 @@ class FluidParameters:
     Attributes:
         model: "none" (dry DEM), "A" or "B" (docs/design.md §4), or "ibm" (the microscale IBM/DEM of the
             seed §1, vansfem.ibm.fluid; the VANS-only keys below are then ignored).
-        density: ρ_f [kg/m³].
-        viscosity: η [Pa s].
+        density: ρ_f [kg/m³], (0, 1e5], below ρ_p.
+        viscosity: η [Pa s], (0, 1e4].
         stokes: St, (0, 1e4].
-        density_ratio: r = √(ρ_p/ρ_f), > 1.
+        density_ratio: r = √(ρ_p/ρ_f), (1, 1e4].
         inertia: keep ρ_f (∂(εu)/∂t + ∇·(εu⊗u)) (Navier–Stokes–VANS) or drop the convection (Stokes–VANS).
         drag_exponent: ξ of (3.1), [0, 5].
         reynolds_correction: the (1 + Re_p/60) factor of (3.1).
@@ -208,7 +220,9 @@ class FluidParameters:
         dimension: "2d" (spanwise-averaged in (x, y)) or "3d".
         cell_size: Δx_V/d = Δy_V/d, [0.25, 20].
         cell_depth: Δz_V/d in 3D, [0.25, 100].
-        kernel, kernel_width, deps_dt: the projection kernel, its width /d and the ∂ε/∂t term (VANS).
+        kernel, kernel_width, deps_dt: the projection kernel, its width /d ([0.25, 5]) and the ∂ε/∂t
+            term (VANS). Kernel, width and cell size must keep the projected φ of the column below 0.74
+            (`vansfem.runs.limits.projection_amplification`).
         resolution: IBM only: d/Δx_I, [2, 100] (seed table 1: 20).
         interface: IBM only: "Ro" (l_c = σ) or "Ri" (l_c = 0), seed §1.2.
         sigma_over_d: IBM only: σ/d, ≤ 0.25 for R_i, ≤ 0.5 for R_o (the α = 1 core R + l_c − 2σ ≥ 0),
@@ -219,36 +233,28 @@ class FluidParameters:
         scheme: IBM only: "monolithic" (MUMPS) or "fractional" (pressure correction, Krylov + GAMG).
     """
 
-    model: str = "none"
-    density: float | None = None
-    viscosity: float | None = None
-    stokes: float | None = None
-    density_ratio: float | None = None
+    model: Literal["none", "A", "B", "ibm"] = "none"
+    density: Real(gt=0, le=1e5, unit="kg/m^3", description="rho_f") | None = None
+    viscosity: Real(gt=0, le=1e4, unit="Pa s", description="eta") | None = None
+    stokes: Real(gt=0, le=1e4, description="St") | None = None
+    density_ratio: Real(gt=1, le=1e4, description="r = sqrt(rho_p/rho_f)") | None = None
     inertia: bool = True
-    drag_exponent: float = 1.0
+    drag_exponent: Real(ge=0, le=5, description="xi of (3.1)") = 1.0
     reynolds_correction: bool = False
-    viscosity_order: int = 1
-    dimension: str = "2d"
-    cell_size: float = 1.0
-    cell_depth: float = 10.0
-    kernel: str = "gaussian"
-    kernel_width: float = 1.0
+    viscosity_order: Int(ge=0, le=3, description="truncation of (3.2)") = 1
+    dimension: Literal["2d", "3d"] = "2d"
+    cell_size: Real(ge=0.25, le=20, unit="d", description="dx_V/d") = 1.0
+    cell_depth: Real(ge=0.25, le=100, unit="d", description="dz_V/d (3d)") = 10.0
+    kernel: Literal["gaussian", "cell"] = "gaussian"
+    kernel_width: Real(ge=0.25, le=5, unit="d", description="sigma/d of the Gaussian") = 1.0
     deps_dt: bool = True
-    resolution: float = 20.0
-    interface: str = "Ri"
-    sigma_over_d: float = 0.065
-    penalty_number: float | None = None
-    scheme: str = "fractional"
+    resolution: Real(ge=2, le=100, description="IBM: d/dx_I") = 20.0
+    interface: Literal["Ro", "Ri"] = "Ri"
+    sigma_over_d: Real(gt=0, le=0.5, description="IBM: sigma/d") = 0.065
+    penalty_number: Real(ge=0.1, le=1e6, description="IBM: rho dx^2/(eta tau)") | None = None
+    scheme: Literal["monolithic", "fractional"] = "fractional"
 
-    @property
-    def enabled(self) -> bool:
-        """Whether a fluid is simulated at all."""
-        return self.model != "none"
-
-    def validate(self) -> None:
-        """Raise `SceneError` for out-of-range or contradictory fluid parameters."""
-        _check("fluid.model", self.model, self.model in ("none", "A", "B", "ibm"),
-               "'none', 'A', 'B' or 'ibm'")
+    def __post_init__(self) -> None:
         if not self.enabled:
             return
         si = self.density is not None or self.viscosity is not None
@@ -257,46 +263,58 @@ class FluidParameters:
             raise SceneError("fluid: give either (density, viscosity) or (stokes, density_ratio), "
                              "not both")
         if si:
-            _check("fluid.density", self.density, self.density is not None and self.density > 0,
-                   "> 0 kg/m^3")
-            _check("fluid.viscosity", self.viscosity,
-                   self.viscosity is not None and self.viscosity > 0, "> 0 Pa s")
+            for name in ("density", "viscosity"):
+                if getattr(self, name) is None:
+                    other = "viscosity" if name == "density" else "density"
+                    raise SceneError(f"fluid.{name} is missing: with fluid.{other} given, allowed a number "
+                                     "> 0 (or give stokes and density_ratio instead)")
         else:
-            _check("fluid.stokes", self.stokes, self.stokes is not None and 0 < self.stokes <= 1e4,
-                   "(0, 1e4]")
-            _check("fluid.density_ratio", self.density_ratio,
-                   self.density_ratio is not None and 1 < self.density_ratio <= 1e4,
-                   "(1, 1e4] (grains denser than the fluid)")
+            for name, what in (("stokes", "(0, 1e4]"), ("density_ratio", "(1, 1e4]")):
+                if getattr(self, name) is None:
+                    raise SceneError(f"fluid.{name} is missing: fluid.model = {self.model!r} needs "
+                                     f"(stokes, density_ratio) or (density, viscosity); allowed {what}")
         if self.model == "ibm":
-            self._validate_ibm()
+            lo = 0.5 / self.resolution
+            hi = 0.25 if self.interface == "Ri" else 0.5
+            check("fluid.sigma_over_d", self.sigma_over_d, lo <= self.sigma_over_d <= hi,
+                  f"[{lo:.4g}, {hi:g}] (2 sigma >= dx = d/{self.resolution:g}, seed 2 sigma > O(dx); the "
+                  f"alpha = 1 core r <= R + l_c - 2 sigma must exist for {self.interface})")
             return
-        _check("fluid.drag_exponent", self.drag_exponent, 0 <= self.drag_exponent <= 5, "[0, 5]")
-        _check("fluid.viscosity_order", self.viscosity_order, self.viscosity_order in (0, 1, 2, 3),
-               "0, 1, 2 or 3")
-        _check("fluid.dimension", self.dimension, self.dimension in ("2d", "3d"), "'2d' or '3d'")
-        _check("fluid.cell_size", self.cell_size, 0.25 <= self.cell_size <= 20, "[0.25, 20] d")
-        _check("fluid.cell_depth", self.cell_depth, 0.25 <= self.cell_depth <= 100, "[0.25, 100] d")
-        _check("fluid.kernel", self.kernel, self.kernel in ("gaussian", "cell"),
-               "'gaussian' or 'cell'")
-        _check("fluid.kernel_width", self.kernel_width, 0.25 <= self.kernel_width <= 5,
-               "[0.25, 5] d")
+        amp = limits.projection_amplification(self.kernel, self.kernel_width, self.cell_size)
+        worst = limits.PHI_PROJECTION_LIMIT / (amp * limits.PROJECTION_MARGIN)
+        if worst < 0.55:
+            raise SceneError(self._projection_message(amp, None))
 
-    def _validate_ibm(self) -> None:
-        _check("fluid.resolution", self.resolution, 2 <= self.resolution <= 100, "[2, 100] (d/dx)")
-        _check("fluid.interface", self.interface, self.interface in ("Ro", "Ri"), "'Ro' or 'Ri'")
-        lo = 0.5 / self.resolution
-        hi = 0.25 if self.interface == "Ri" else 0.5
-        _check("fluid.sigma_over_d", self.sigma_over_d, lo <= self.sigma_over_d <= hi,
-               f"[{lo:.4g}, {hi:g}] (2 sigma >= dx = d/{self.resolution:g}, seed 2 sigma > O(dx); the "
-               f"alpha = 1 core r <= R + l_c - 2 sigma must exist for {self.interface})")
-        if self.penalty_number is not None:
-            _check("fluid.penalty_number", self.penalty_number, 0.1 <= self.penalty_number <= 1e6,
-                   "[0.1, 1e6] (rho dx^2/(eta tau))")
-        _check("fluid.scheme", self.scheme, self.scheme in ("monolithic", "fractional"),
-               "'monolithic' or 'fractional'")
+    def _projection_message(self, amp: float, phi: float | None) -> str:
+        lead = (f"fluid.kernel = 'cell' with fluid.cell_size = {self.cell_size:g}"
+                if self.kernel == "cell" else
+                f"fluid.kernel_width = {self.kernel_width:g} with fluid.cell_size = {self.cell_size:g}")
+        layers = "the grain layers at the floor and walls (about 0.85 d apart, coherent over the depth)"
+        if self.kernel == "cell":
+            which = f"{layers} fill the cell rows unevenly"
+        elif self.cell_size > 2 * self.kernel_width:
+            which = (f"a Gaussian narrower than half the cell puts each grain in its nearest cells, where "
+                     f"{layers} fill the rows unevenly")
+        else:
+            which = f"a Gaussian narrower than {layers} resolves them"
+        target = "any particles.solid_fraction" if phi is None else f"particles.solid_fraction = {phi:g}"
+        return (f"{lead} is out of range for {target}: the projected solid fraction would reach "
+                f"phi_i x {amp:.3g} (measured peak/phi_i, x {limits.PROJECTION_MARGIN:g} margin) above "
+                f"{limits.PHI_PROJECTION_LIMIT:g}, where the coupling stops; {which}. Allowed: "
+                "kernel_width >= 0.5 with cell_size <= 2 kernel_width, or the cell kernel with "
+                "cell_size >= 3.5 (docs/reliability.md, 'Projection')")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether a fluid is simulated at all."""
+        return self.model != "none"
+
+    def validate(self) -> None:
+        """Raise `SceneError` for out-of-range or contradictory fluid parameters (checked on construction)."""
+        dataclasses.replace(self)
 
 
-@dataclass(frozen=True)
+@section("time")
 class TimeParameters:
     """Time stepping: the fluid step Δt_f, DEM sub-steps, end time and rest criterion.
 
@@ -306,32 +324,34 @@ class TimeParameters:
         rest_energy: stop once E_k/E_p⁰ stays below this after the front has stopped, [0, 1).
     """
 
-    end_time: float = 30.0
-    fluid_step: float = 0.02
-    rest_energy: float = 1e-6
+    end_time: Real(gt=0, le=1e4, unit="sqrt(H_i/g)", description="t_end") = 30.0
+    fluid_step: Real(gt=0, le=1, unit="sqrt(H_i/g)", description="dt_f") = 0.02
+    rest_energy: Real(ge=0, lt=1, description="E_k/E_p0 at rest") = 1e-6
 
     def validate(self) -> None:
-        """Raise `SceneError` for out-of-range time parameters."""
-        _check("time.end_time", self.end_time, 0 < self.end_time <= 1e4, "(0, 1e4] (in √(H_i/g))")
-        _check("time.fluid_step", self.fluid_step, 0 < self.fluid_step <= 1, "(0, 1] (in √(H_i/g))")
-        _check("time.rest_energy", self.rest_energy, 0 <= self.rest_energy < 1, "[0, 1)")
+        """Raise `SceneError` for out-of-range time parameters (checked on construction too)."""
+        dataclasses.replace(self)
 
 
-@dataclass(frozen=True)
+@section("output")
 class OutputParameters:
     """Where and how often a run writes.
 
     Attributes:
-        folder: output folder (created; holds the scene, the code version, the wall time).
+        folder: output folder (created; holds the scene, the code version, the wall time), a non-empty
+            string.
         frames: number of ParaView frames over the run, [0, 10000].
     """
 
-    folder: str = "output/run"
-    frames: int = 50
+    folder: Annotated[str, Field(min_length=1, description="output folder")] = "output/run"
+    frames: Int(ge=0, le=10000, description="ParaView frames over the run") = 50
+
+    def __post_init__(self) -> None:
+        check("output.folder", self.folder, bool(self.folder.strip()), "a non-empty string (a path)")
 
     def validate(self) -> None:
-        """Raise `SceneError` for out-of-range output parameters."""
-        _check("output.frames", self.frames, 0 <= self.frames <= 10000, "[0, 10000]")
+        """Raise `SceneError` for out-of-range output parameters (checked on construction too)."""
+        dataclasses.replace(self)
 
 
 _SECTIONS = {
@@ -344,17 +364,22 @@ _SECTIONS = {
 }
 
 
-@dataclass(frozen=True)
+def _get(si: Any, key: str) -> float:
+    """One SI value from `Scene.si()` (a mapping, or an object with attributes)."""
+    return si[key] if isinstance(si, Mapping) else getattr(si, key)
+
+
+@section("")
 class Scene:
-    """The whole description of one run; `validate()` is called on construction.
+    """The whole description of one run; every rule is checked on construction (`SceneError`).
 
     Attributes:
-        name: a label for the run.
-        gravity: g [m/s²], > 0, along −y.
+        name: a label for the run, a non-empty string.
+        gravity: g [m/s²], (0, 100], along −y.
     """
 
-    name: str = "collapse"
-    gravity: float = 9.81
+    name: Annotated[str, Field(min_length=1, description="a label for the run")] = "collapse"
+    gravity: Real(gt=0, le=100, unit="m/s^2", description="g, along -y") = 9.81
     geometry: GeometryParameters = field(default_factory=GeometryParameters)
     particles: ParticleParameters = field(default_factory=ParticleParameters)
     contact: ContactParameters = field(default_factory=ContactParameters)
@@ -362,49 +387,70 @@ class Scene:
     time: TimeParameters = field(default_factory=TimeParameters)
     output: OutputParameters = field(default_factory=OutputParameters)
 
+    SECTIONS: ClassVar[dict[str, type]] = _SECTIONS
+
     def __post_init__(self) -> None:
-        self.validate()
+        self._check_rules()
 
     def validate(self) -> None:
-        """Check every section, then the cross-section constraints."""
-        _check("gravity", self.gravity, 0 < self.gravity <= 100, "(0, 100] m/s^2")
+        """Check every section, then the cross-section rules (all are checked on construction too)."""
         for name in _SECTIONS:
             getattr(self, name).validate()
-        loosest = loosest_solid_fraction(self.contact.friction)
-        if self.particles.solid_fraction < loosest - 0.01:
+        self._check_rules()
+
+    def _check_rules(self) -> None:
+        check("name", self.name, bool(self.name.strip()), "a non-empty string")
+        p, c, f = self.particles, self.contact, self.fluid
+        loosest = limits.loosest_admitted_fraction(c.friction)
+        if p.solid_fraction < loosest:
+            mu = limits.friction_for_fraction(p.solid_fraction)
+            hint = (f"contact.friction >= {mu:.3g} admits it" if math.isfinite(mu)
+                    else f"no friction admits it (the loosest admitted is "
+                         f"{limits.loosest_admitted_fraction(5.0):.4f})")
+            upper = "0.62" if loosest <= 0.62 else "none (the loosest column is denser than 0.62)"
             raise SceneError(
-                f"particles.solid_fraction = {self.particles.solid_fraction:g} is out of range for "
-                f"contact.friction = {self.contact.friction:g}: the column preparation reaches "
-                f"[{loosest - 0.01:.3f}, 0.62] with it (a column of grains with this friction cannot stand "
-                "looser; raise contact.friction for a looser column)")
-        f = self.fluid
+                f"particles.solid_fraction = {p.solid_fraction:g} is out of range for contact.friction = "
+                f"{c.friction:g}: allowed [{loosest:.4f}, {upper}]: the column preparation relaxes the "
+                f"bed under this friction and cannot hold it looser (measured loosest + scatter - half "
+                f"the preparation tolerance, docs/reliability.md); {hint}")
+        if not f.enabled:
+            return
+        if f.density is not None and f.density >= p.density:
+            raise SceneError(
+                f"fluid.density = {f.density:g} kg/m^3 is out of range for particles.density = "
+                f"{p.density:g} kg/m^3: allowed (0, {p.density:g}) (the grains must be denser than the "
+                "fluid)")
         if f.model == "ibm":
             # the α = 1 core R + l_c − 2σ ≥ 0 of the smallest grain, R = (1 − p) d/2 (vansfem.ibm.indicator)
-            r_min = 0.5 * (1.0 - self.particles.polydispersity)
+            r_min = 0.5 * (1.0 - p.polydispersity)
             hi = r_min if f.interface == "Ro" else 0.5 * r_min
-            _check("fluid.sigma_over_d", f.sigma_over_d, f.sigma_over_d <= hi,
-                   f"<= {hi:.4g} for {f.interface} with particles.polydispersity = "
-                   f"{self.particles.polydispersity:g} (the smallest grain keeps an alpha = 1 core)")
+            check("fluid.sigma_over_d", f.sigma_over_d, f.sigma_over_d <= hi,
+                  f"<= {hi:.4g} for {f.interface} with particles.polydispersity = "
+                  f"{p.polydispersity:g} (the smallest grain keeps an alpha = 1 core)")
             si = self.si()
-            _check("fluid.penalty_number (from time.fluid_step)", si["penalty_number"],
-                   0.1 <= si["penalty_number"] <= 1e6, "[0.1, 1e6]")
-        elif f.enabled:
-            g = self.geometry
-            lx, ly, lz = g.tank_length * g.column_length, g.tank_height * g.column_length, g.depth
-            if f.cell_size > min(lx, ly) / 2:
-                raise SceneError(f"fluid.cell_size = {f.cell_size} d is out of range: the tank is "
-                                 f"{lx:g} d × {ly:g} d, so allowed (0, {min(lx, ly) / 2:g}] d")
-            si = self.si()
-            tau = relaxation_time(si["rho_p"], si["d"], si["eta"], PHI_DENSE, f.drag_exponent, f.model)
-            limit = COUPLING_STABILITY * tau / si["time_unit"]
-            if self.time.fluid_step > limit:
-                raise SceneError(
-                    f"time.fluid_step = {self.time.fluid_step:g} is out of range: the VANS/DEM coupling is "
-                    f"stable for fluid_step <= {COUPLING_STABILITY:g} tau_p(phi = {PHI_DENSE}) = {limit:.4g} "
-                    f"(in sqrt(H_i/g); tau_p = rho_p d^2/(18 eta) (1 - phi)^xi, docs/coupling.md)")
-            if f.dimension == "3d" and f.cell_depth > lz:
-                raise SceneError(f"fluid.cell_depth = {f.cell_depth} d is out of range: allowed "
-                                 f"(0, {lz:g}] d (the periodic depth)")
+            lam = _get(si, "penalty_number")
+            check("fluid.penalty_number (from time.fluid_step)", lam, 0.1 <= lam <= 1e6, "[0.1, 1e6]")
+            return
+        g = self.geometry
+        lx, ly, lz = g.tank_length * g.column_length, g.tank_height * g.column_length, g.depth
+        if f.cell_size > min(lx, ly) / 2:
+            raise SceneError(f"fluid.cell_size = {f.cell_size!r} d is out of range: the tank is "
+                             f"{lx:g} d x {ly:g} d, so allowed [0.25, {min(lx, ly) / 2:g}] d")
+        amp = limits.projection_amplification(f.kernel, f.kernel_width, f.cell_size)
+        if p.solid_fraction * amp * limits.PROJECTION_MARGIN > limits.PHI_PROJECTION_LIMIT:
+            raise SceneError(f._projection_message(amp, p.solid_fraction))
+        si = self.si()
+        tau = relaxation_time(_get(si, "rho_p"), _get(si, "d"), _get(si, "eta"), PHI_DENSE,
+                              f.drag_exponent, f.model)
+        limit = COUPLING_STABILITY * tau / _get(si, "time_unit")
+        if self.time.fluid_step > limit:
+            raise SceneError(
+                f"time.fluid_step = {self.time.fluid_step:g} is out of range: the VANS/DEM coupling is "
+                f"stable for fluid_step <= {COUPLING_STABILITY:g} tau_p(phi = {PHI_DENSE}) = {limit:.4g} "
+                f"(in sqrt(H_i/g); tau_p = rho_p d^2/(18 eta) (1 - phi)^xi, docs/coupling.md)")
+        if f.dimension == "3d" and f.cell_depth > lz:
+            raise SceneError(f"fluid.cell_depth = {f.cell_depth!r} d is out of range: allowed "
+                             f"[0.25, {lz:g}] d (the periodic depth)")
 
     # -- the SI mapping -------------------------------------------------------------------------
     def si(self) -> dict[str, float]:
@@ -459,30 +505,31 @@ class Scene:
         """The scene as TOML text (round-trips through `load_scene`)."""
         d = self.to_dict()
         lines = [f"name = {_toml_value(d.pop('name'))}", f"gravity = {_toml_value(d.pop('gravity'))}"]
-        for section, values in d.items():
-            lines.append(f"\n[{section}]")
+        for section_name, values in d.items():
+            lines.append(f"\n[{section_name}]")
             lines.extend(f"{k} = {_toml_value(v)}" for k, v in values.items())
         return "\n".join(lines) + "\n"
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Scene:
         """Build a scene from nested dicts, rejecting unknown sections and keys by name."""
+        if not isinstance(data, Mapping):
+            raise SceneError(f"a scene must be a table of sections, got {type(data).__name__}")
         data = dict(data)
-        top = {k: data.pop(k) for k in ("name", "gravity") if k in data}
-        kwargs: dict[str, Any] = dict(top)
-        for section, values in data.items():
-            if section not in _SECTIONS:
-                raise SceneError(f"unknown scene section [{section}]: allowed "
+        kwargs: dict[str, Any] = {k: data.pop(k) for k in ("name", "gravity") if k in data}
+        for section_name, values in data.items():
+            if section_name not in _SECTIONS:
+                raise SceneError(f"unknown scene section [{section_name}]: allowed "
                                  f"{sorted(_SECTIONS) + ['name', 'gravity']}")
-            klass = _SECTIONS[section]
-            if not isinstance(values, dict):
-                raise SceneError(f"[{section}] must be a table, got {values!r}")
+            klass = _SECTIONS[section_name]
+            if not isinstance(values, Mapping):
+                raise SceneError(f"[{section_name}] must be a table, got {section_name} = {values!r}")
             known = {f.name for f in dataclasses.fields(klass)}
             unknown = set(values) - known
             if unknown:
-                raise SceneError(f"unknown key(s) {sorted(unknown)} in [{section}]: allowed "
+                raise SceneError(f"unknown key(s) {sorted(unknown)} in [{section_name}]: allowed "
                                  f"{sorted(known)}")
-            kwargs[section] = klass(**values)
+            kwargs[section_name] = klass(**values)
         return cls(**kwargs)
 
 
@@ -553,6 +600,77 @@ def ibm_cost(scene: Scene, step_rate: float = IBM_STEP_RATE, bytes_per_dof: floa
             "penalty_number": si["penalty_number"], "dt_fluid": si["dt_fluid"], "end_time": t_end}
 
 
+VANS_BYTES_PER_DOF = 2.8e3
+"""Resident memory per Taylor–Hood dof of a 2D VANS run with MUMPS [bytes]: the marginal peak RSS between
+12,770 and 50,161 dofs (382 → 482 MB, one rank, docs/reliability.md "Memory"). A direct solver's fill grows
+faster than linearly, so large meshes need more."""
+
+DEM_BYTES_PER_GRAIN = 1.7e3
+"""Resident memory per grain of the DEM [bytes]: the marginal peak RSS of dry runs between 207 and 1265
+grains (227.8 → 229.5 MB, docs/reliability.md "Memory")."""
+
+BASE_MEMORY_GB = {"dry": 0.23, "fluid": 0.36}
+"""Peak RSS of the smallest runs measured (207 grains; 3473 dofs): the interpreter, numba and, with a
+fluid, dolfinx/PETSc [GB per rank]."""
+
+
+def _grains(scene: Scene) -> int:
+    g, p = scene.geometry, scene.particles
+    v_mean = math.pi / 6.0 * (1.0 + p.polydispersity**2)              # E[(2r/d)^3] π/6, in d³
+    return int(math.ceil(p.solid_fraction * g.column_length * g.aspect_ratio * g.column_length
+                         * g.depth / v_mean))
+
+
+def _triangle_dofs(nx: int, ny: int) -> int:
+    """P2 vector velocity + P1 pressure on n_x × n_y squares split into two triangles each."""
+    v = (nx + 1) * (ny + 1)
+    e = nx * (ny + 1) + (nx + 1) * ny + nx * ny
+    return 2 * (v + e) + v
+
+
+def memory_estimate(scene: Scene) -> dict[str, float]:
+    """Sizes and resident memory of a run, before anything runs (printed by ``vansfem check``).
+
+    Grains N = φ_i L_i H_i L_z / V̄; for VANS the structured mesh of `meshes.collapse` (n_x × n_y cells of
+    Δx = cell_size d, triangles in 2D, 6 tetrahedra per hexahedron in 3D) and its Taylor–Hood dofs; for
+    IBM `ibm_cost`. The memory is linear in these with the measured rates `DEM_BYTES_PER_GRAIN`,
+    `VANS_BYTES_PER_DOF` (2D, MUMPS) and `IBM_BYTES_PER_DOF`, on top of `BASE_MEMORY_GB` (one rank; the
+    base is paid once per rank).
+
+    Returns:
+        grains, fluid_cells, dofs and memory_GB (0 dofs for a dry scene).
+    """
+    n = _grains(scene)
+    g, f = scene.geometry, scene.fluid
+    cells = dofs = 0
+    if f.model == "ibm":
+        c = ibm_cost(scene)
+        cells, dofs, fluid_bytes = c["tetrahedra"], c["dofs"], c["memory_GB"] * 1e9
+    elif f.enabled:
+        nx = max(1, round(g.tank_length * g.column_length / f.cell_size))
+        ny = max(1, round(g.tank_height * g.column_length / f.cell_size))
+        if f.dimension == "2d":
+            cells, dofs = 2 * nx * ny, _triangle_dofs(nx, ny)
+        else:
+            nz = max(1, round(g.depth / f.cell_depth))
+            counts = taylor_hood_box_dofs((nx, ny, nz))
+            cells, dofs = counts["tetrahedra"], counts["dofs"]
+        fluid_bytes = VANS_BYTES_PER_DOF * dofs
+    else:
+        fluid_bytes = 0.0
+    base = BASE_MEMORY_GB["fluid" if f.enabled else "dry"]
+    return {"grains": n, "fluid_cells": cells, "dofs": dofs,
+            "memory_GB": base + (DEM_BYTES_PER_GRAIN * n + fluid_bytes) / 1e9}
+
+
+def describe(scene: Scene) -> str:
+    """One line for ``vansfem check``: grains, fluid cells and dofs, and the memory estimate."""
+    m = memory_estimate(scene)
+    fluid = (f", {m['fluid_cells']:.3g} fluid cells, {m['dofs']:.3g} dofs" if m["dofs"] else ", no fluid")
+    return (f"size: {m['grains']:.3g} grains{fluid}; memory estimate {m['memory_GB']:.3g} GB "
+            f"(linear in the grains and dofs at measured rates, docs/reliability.md)")
+
+
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
@@ -561,14 +679,63 @@ def _toml_value(v: Any) -> str:
     return repr(v)
 
 
-def load_scene(path: str | Path) -> Scene:
-    """Read and validate a scene TOML file."""
-    path = Path(path)
+def _read_text(path: Path) -> str:
+    """The file's text (UTF-8, an optional BOM dropped), or a one-line `SceneError`."""
+    name = str(path)
     if not path.exists():
-        raise SceneError(f"scene file {str(path)!r} does not exist")
-    with path.open("rb") as fh:
-        try:
-            data = tomllib.load(fh)
-        except tomllib.TOMLDecodeError as err:
-            raise SceneError(f"scene file {str(path)!r} is not valid TOML: {err}") from err
+        raise SceneError(f"scene file {name!r} does not exist")
+    if path.is_dir():
+        raise SceneError(f"scene file {name!r} is a directory: give a TOML file")
+    try:
+        raw = path.read_bytes()
+    except OSError as err:
+        raise SceneError(f"scene file {name!r} cannot be read: {err.strerror or err}") from None
+    if raw.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise SceneError(f"scene file {name!r} is UTF-16 text: TOML files are UTF-8; save it as UTF-8")
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise SceneError(f"scene file {name!r} is not UTF-8 text (byte {raw[err.start]:#04x} at offset "
+                         f"{err.start}): TOML files are UTF-8; save it as UTF-8") from None
+    return text.removeprefix("\ufeff")
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a scene TOML file (`SceneError` for anything that is not a runnable scene).
+
+    An empty file, or one with comments only, is refused: a scene must say what it is (``vansfem
+    template`` prints a complete one).
+    """
+    path = Path(path)
+    text = _read_text(path)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError(f"scene file {str(path)!r} is not valid TOML: {err}") from None
+    if not data:
+        raise SceneError(f"scene file {str(path)!r} is empty (no keys, comments only at most): a scene must "
+                         "set at least one value; `vansfem template` prints a complete scene")
     return Scene.from_dict(data)
+
+
+SCHEMA_PATH = Path(__file__).resolve().parents[2] / "scenes" / "scene.schema.json"
+"""Where the JSON Schema of scene files is committed."""
+
+
+def write_json_schema(path: str | Path = SCHEMA_PATH) -> Path:
+    """Write the JSON Schema of scene files (scenes/scene.schema.json; ``python -m vansfem.runs.scene``)."""
+    from vansfem.runs.schema import write_json_schema as write
+
+    return write(Scene, path)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``python -m vansfem.runs.scene [--schema PATH]``: write the JSON Schema of scene files."""
+    argv = sys.argv[1:] if argv is None else argv
+    path = write_json_schema(*(argv[1:2] if argv[:1] == ["--schema"] else []))
+    print(f"wrote {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,174 @@
+"""What the solvers can run, as bounds a scene is checked against before anything runs.
+
+Three limits, each derived from the code it protects (docs/reliability.md gives the numbers and the
+commands that measure them):
+
+- `restitution_limit`: the linear dashpot c = α_e √(m* k) (dem.contact) with the velocity-Verlet step of
+  dem.integrate, whose dashpot sees the predicted velocity v* = v_{n+1/2} + (Δt/2) a_n. For one contact
+  mode x'' = −ω² x − 2ζω x' the step is a linear map of (x, v, a); it amplifies (spectral radius > 1,
+  the explicit step gains energy) once the damping ratio and ω Δt are large together. The damping ratio
+  is ζ = −ln e / √(π² + ln² e) in the normal mode and √(7/2) ζ in the tangential one (k_t = 2/7 k_n,
+  c_t = α_e √(m* k_t), and the rolling sphere's tangential mass 2/7 m*, so the same ω), and the step is
+  Δt = t_c/dt_safety with t_c = π/(ω √(1 − ζ²)) (which grows as e → 0): ω Δt = π/(dt_safety √(1 − ζ²)).
+- `loosest_admitted_fraction`: the loosest column `dem.packing.prepare_column` reaches against the run's
+  friction μ_p, measured (`vansfem.runs.reachable`), made conservative by the measured scatter.
+- `projection_amplification`: the largest projected φ of a prepared column relative to its φ_i, for the
+  projection's kernel, width and cell size (measured, `vansfem.runs.reachable.initial_phi_peak`): near
+  the floor and the walls the grains sit in layers about 0.85 d apart, coherent over the whole depth, so
+  spanwise averaging does not smooth them and a kernel narrower than the layer spacing, or a cell row
+  that catches two layers, reads φ well above φ_i. The coupling stops a run whose projected φ exceeds
+  0.74 (`vansfem.coupling.step.PHI_PACKING_LIMIT`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+__all__ = [
+    "LOOSEST_SCATTER",
+    "PHI_PROJECTION_LIMIT",
+    "PROJECTION_MARGIN",
+    "loosest_admitted_fraction",
+    "projection_amplification",
+    "restitution_limit",
+    "verlet_amplification",
+]
+
+
+# -- the dashpot -------------------------------------------------------------------------------------
+
+
+def damping_ratio(restitution: float) -> float:
+    """ζ = −ln e / √(π² + ln² e) of the linear dashpot c = α_e √(m* k) (α_e = 2ζ, dem.contact)."""
+    le = math.log(restitution)
+    return -le / math.sqrt(math.pi**2 + le * le)
+
+
+def verlet_amplification(omega_dt: float, zeta: float) -> float:
+    """Spectral radius of one dem.integrate step for x'' = −ω² x − 2ζω x' (> 1: the step gains energy).
+
+    The step (ω = 1, h = ω Δt): v_{1/2} = v + h/2 a, x' = x + h v_{1/2}, v* = v_{1/2} + h/2 a,
+    a' = −x' − 2ζ v*, v' = v_{1/2} + h/2 a'.
+    """
+    h = float(omega_dt)
+    m = np.zeros((3, 3))
+    for j in range(3):
+        x, v, a = np.eye(3)[j]
+        vh = v + 0.5 * h * a
+        x1 = x + h * vh
+        a1 = -x1 - 2.0 * zeta * (vh + 0.5 * h * a)
+        m[:, j] = (x1, vh + 0.5 * h * a1, a1)
+    return float(np.max(np.abs(np.linalg.eigvals(m))))
+
+
+TANGENTIAL_DAMPING = math.sqrt(3.5)
+"""ζ_t/ζ_n: c_t = α_e √(m* k_t) on the tangential mass 2/7 m* of rolling spheres with k_t = 2/7 k_n."""
+
+
+def contact_amplification(restitution: float, dt_safety: float) -> tuple[float, float]:
+    """(normal, tangential) amplification per step of a binary contact at Δt = t_c/dt_safety."""
+    z = damping_ratio(restitution)
+    h = math.pi / (dt_safety * math.sqrt(1.0 - z * z))
+    return verlet_amplification(h, z), verlet_amplification(h, TANGENTIAL_DAMPING * z)
+
+
+def restitution_limit(dt_safety: float) -> float:
+    """The smallest e whose binary contact the DEM step does not amplify, at Δt = t_c/dt_safety.
+
+    At e = 1 the step is neutral (|λ| = 1); as e falls the damping first makes it contract, then, once
+    ζ and ω Δt are large together, amplify. The limit is the largest e below which either mode
+    amplifies (bisection on ln e, to 0.1 %). A grain with several contacts has faster modes than the
+    binary one, so this bound is necessary, not sufficient.
+    """
+    def unstable(x: float) -> bool:
+        return max(contact_amplification(math.exp(-x), dt_safety)) > 1.0 + 1e-9
+
+    # scan −ln e from the contracting side (e = 0.9) outwards for the first amplifying value
+    lo, hi = -math.log(0.9), None
+    x = lo
+    while x < 60.0:
+        x *= 1.25
+        if unstable(x):
+            hi = x
+            break
+        lo = x
+    if hi is None:
+        return 0.0
+    while hi - lo > 1e-3 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (lo, mid) if unstable(mid) else (mid, hi)
+    return math.exp(-lo)
+
+
+# -- the preparation ---------------------------------------------------------------------------------
+
+# loosest φ_i of `dem.packing.prepare_column` (deposit at μ_prep = 5, relaxed at the run's μ_p) at
+# a = 0.5, L_i = 16 d, L_z = 10 d, seed 1 (python -m vansfem.runs.reachable, docs/reliability.md)
+_LOOSEST_MU = (0.0, 0.1, 0.25, 0.5, 1.0, 2.0, 5.0)
+_LOOSEST_PHI = (0.6463, 0.6117, 0.5813, 0.5661, 0.5610, 0.5589, 0.5588)
+
+LOOSEST_SCATTER = 0.0122
+"""The loosest φ_i over depths 3–40 d, L_i 8–16 d, seeds 1–4 and polydispersity 0–0.2 at μ_p = 0.5
+(0.5630 … 0.5783) exceeds the table's 0.5661 by up to this: the whole table is shifted by it."""
+
+PREPARATION_TOLERANCE = 0.01
+"""`dem.packing.ColumnSpec.tolerance`: the preparation accepts |φ_i − target| ≤ 0.01."""
+
+
+def loosest_admitted_fraction(friction: float) -> float:
+    """The smallest target φ_i admitted with contact friction μ_p: every measured column reaches it.
+
+    The loosest reachable φ_i, shifted up by the measured scatter (`LOOSEST_SCATTER`), less half the
+    preparation's tolerance: the target is then within tolerance of every measured loosest column with
+    half the tolerance to spare. Frictions above the table's 5 use its last value (conservative: a higher
+    μ_p relaxes a deposit less, so its loosest column is looser).
+    """
+    phi = float(np.interp(friction, _LOOSEST_MU, _LOOSEST_PHI))
+    return phi + LOOSEST_SCATTER - 0.5 * PREPARATION_TOLERANCE
+
+
+def friction_for_fraction(solid_fraction: float) -> float:
+    """The smallest μ_p whose admitted range reaches down to ``solid_fraction`` (inf if none does)."""
+    phis = np.array(_LOOSEST_PHI) + LOOSEST_SCATTER - 0.5 * PREPARATION_TOLERANCE
+    if solid_fraction < phis.min():
+        return math.inf
+    return float(np.interp(-solid_fraction, -phis, _LOOSEST_MU))
+
+
+# -- the projection ----------------------------------------------------------------------------------
+
+PHI_PROJECTION_LIMIT = 0.74
+"""`vansfem.coupling.step.PHI_PACKING_LIMIT`: a projected φ above it stops the run."""
+
+PROJECTION_MARGIN = 1.05
+"""The admitted peak is φ_i × amplification × 1.05 ≤ 0.74: 5 % for columns other than the three
+measured (a = 0.5, L_i = 12 d and L_z = 3 d; L_i = 16 d and L_z = 5 or 10 d)."""
+
+# largest φ_peak/φ_i over the measured columns (docs/reliability.md, "Projection"):
+# the Gaussian kernel of width σ/d on cells Δx ≤ 2σ ...
+_GAUSS_SIGMA = (0.25, 0.35, 0.5)
+_GAUSS_AMP = (2.31, 1.27, 1.135)
+# ... and the cell kernel (and a Gaussian on cells Δx > 2σ, whose centroid weights collapse onto the
+# nearest cells) on triangle cells Δx/d
+_CELL_DX = (1.0, 1.5, 2.0, 3.0, 4.0, 6.0)
+_CELL_AMP = (2.28, 1.67, 1.43, 1.14, 1.06, 1.0)
+
+
+def projection_amplification(kernel: str, kernel_width: float, cell_size: float) -> float:
+    """φ_peak/φ_i of the projected prepared column at t = 0 (measured; conservative interpolation).
+
+    Args:
+        kernel: "gaussian" or "cell".
+        kernel_width: σ/d of the Gaussian.
+        cell_size: Δx/d of the fluid mesh.
+    """
+    if kernel == "gaussian" and cell_size <= 2.0 * kernel_width:
+        if kernel_width < _GAUSS_SIGMA[0]:
+            return math.inf
+        return float(np.interp(kernel_width, _GAUSS_SIGMA, _GAUSS_AMP))
+    if cell_size < _CELL_DX[0]:
+        # below one grain per cell the value grows as the inverse cell area
+        return _CELL_AMP[0] / cell_size**2
+    return float(np.interp(cell_size, _CELL_DX, _CELL_AMP))
