@@ -64,7 +64,8 @@ def measure_loosest(friction: float, depth: float, length: float = 16.0, aspect_
     t0 = time.perf_counter()
     state, phi, z = _deposit(spec, contact, opts["mu_max"], opts["e_prep"], n, opts, None)
     return {"friction": friction, "depth": depth, "length": length, "aspect_ratio": aspect_ratio,
-            "seed": seed, "phi": float(phi), "Z": float(z), "N": int(state.n),
+            "seed": seed, "polydispersity": polydispersity, "phi": float(phi), "Z": float(z),
+            "N": int(state.n),
             "wall_s": time.perf_counter() - t0}
 
 
@@ -84,17 +85,108 @@ GRID: tuple[dict[str, Any], ...] = (
 )
 
 
+_G = "gaussian"
+# (L_i/d, L_z/d) of the column -> (kernel, σ/d, Δx/d) projected (docs/reliability.md, "Projection")
+PROJECTION_GRID: dict[tuple[float, float], tuple[tuple[str, float, float], ...]] = {
+    (12.0, 3.0): ((_G, 1.0, 1.0), (_G, 1.0, 0.25), (_G, 1.0, 0.5), (_G, 0.25, 1.0), (_G, 0.35, 1.0),
+                  (_G, 0.5, 1.0), (_G, 0.75, 1.0), (_G, 1.5, 1.0), (_G, 2.0, 1.0), (_G, 2.0, 0.5),
+                  (_G, 0.5, 0.5), (_G, 0.5, 0.25), (_G, 0.35, 0.5), (_G, 0.25, 0.25), (_G, 0.75, 1.5),
+                  ("cell", 1.0, 1.0), ("cell", 1.0, 1.5), ("cell", 1.0, 2.0), ("cell", 1.0, 3.0),
+                  ("cell", 1.0, 4.0)),
+    (16.0, 5.0): ((_G, 1.0, 0.25), (_G, 1.0, 0.5), (_G, 1.0, 1.0), (_G, 1.0, 2.0), (_G, 0.25, 1.0),
+                  (_G, 0.35, 1.0), (_G, 0.5, 1.0), (_G, 0.75, 1.0), (_G, 2.0, 1.0), (_G, 0.5, 0.5),
+                  (_G, 0.5, 0.25), (_G, 0.35, 0.5), (_G, 0.25, 0.25), (_G, 0.75, 1.5), (_G, 2.0, 4.0),
+                  ("cell", 1.0, 1.0), ("cell", 1.0, 1.5), ("cell", 1.0, 2.0), ("cell", 1.0, 3.0),
+                  ("cell", 1.0, 4.0), ("cell", 1.0, 6.0)),
+    (16.0, 10.0): ((_G, 0.25, 1.0), (_G, 0.5, 1.0), (_G, 1.0, 1.0), ("cell", 1.0, 1.0), ("cell", 1.0, 2.0),
+                   ("cell", 1.0, 3.0)),
+}
+
+
+def projection_scene(length: float, depth: float, kernel: str, width: float, cell: float) -> Any:
+    """The small VANS scene (St = 0.5, r = 1.6, a = 0.5, φ_i = 0.58) with a projection setting.
+
+    The setting is put past the scene's checks: the projection rule it measures refuses some of them.
+    """
+    from vansfem.runs.scene import FluidParameters, GeometryParameters, Scene
+
+    fluid = FluidParameters(model="A", stokes=0.5, density_ratio=1.6)
+    scene = Scene(name="projection", geometry=GeometryParameters(column_length=length, depth=depth),
+                  fluid=fluid)
+    object.__setattr__(fluid, "kernel", kernel)
+    object.__setattr__(fluid, "kernel_width", width)
+    object.__setattr__(fluid, "cell_size", cell)
+    return scene
+
+
+# (fluid model, cell size Δx/d, L_i/d, L_z/d) of the memory measurements (docs/reliability.md, "Memory")
+MEMORY_GRID = (("A", 1.0, 12.0, 3.0), ("A", 0.5, 12.0, 3.0), ("A", 0.25, 12.0, 3.0),
+               ("none", 1.0, 12.0, 3.0), ("none", 1.0, 16.0, 5.0), ("none", 1.0, 16.0, 10.0))
+
+
+def peak_memory(model: str, cell_size: float, length: float, depth: float) -> dict[str, Any]:
+    """Peak RSS of this process after one fluid step (t√(g/H_i) = 0.02) of the small scene [MB].
+
+    Run it in a fresh process per point (``--memory`` does): the peak of a process never falls.
+    """
+    import resource
+    import tempfile
+
+    from vansfem.runs.collapse import run_collapse
+    from vansfem.runs.scene import (
+        FluidParameters,
+        GeometryParameters,
+        OutputParameters,
+        Scene,
+        TimeParameters,
+        memory_estimate,
+    )
+
+    fluid = (FluidParameters(model=model, stokes=0.5, density_ratio=1.6, cell_size=cell_size)
+             if model != "none" else FluidParameters())
+    with tempfile.TemporaryDirectory() as out:
+        scene = Scene(name="memory", geometry=GeometryParameters(column_length=length, depth=depth),
+                      fluid=fluid, time=TimeParameters(end_time=0.02, fluid_step=0.02),
+                      output=OutputParameters(folder=out, frames=1))
+        run_collapse(scene, progress=False, log=lambda *_: None)
+    est = memory_estimate(scene)
+    return {"model": model, "cell_size": cell_size, "length": length, "depth": depth,
+            "grains": est["grains"], "dofs": est["dofs"],
+            "peak_rss_MB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Measure `GRID` (one JSON line per point on stdout; about 30 min on one core)."""
+    """Measure `GRID`, or with ``--projection`` `PROJECTION_GRID`, or with ``--memory`` `MEMORY_GRID`.
+
+    One JSON line per point on stdout. The loosest columns take about 3 min on one core, the projections
+    about 2 min (columns cached), the memory points about 3 min.
+    """
     argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["--memory"]:
+        import subprocess
+
+        for point in MEMORY_GRID:
+            subprocess.run([sys.executable, "-m", "vansfem.runs.reachable", "--memory-one",
+                            *map(str, point)], check=True)
+        return 0
+    if argv[:1] == ["--memory-one"]:
+        model, cell, length, depth = argv[1], *map(float, argv[2:5])
+        print(json.dumps(peak_memory(model, cell, length, depth)), flush=True)
+        return 0
+    if argv[:1] == ["--projection"]:
+        import warnings
+
+        warnings.simplefilter("ignore")
+        for (length, depth), settings in PROJECTION_GRID.items():
+            for kernel, width, cell in settings:
+                out = initial_phi_peak(projection_scene(length, depth, kernel, width, cell))
+                print(json.dumps({"length": length, **out}), flush=True)
+        return 0
     points = GRID if not argv else tuple(GRID[int(i)] for i in argv)
     for point in points:
         print(json.dumps(measure_loosest(**point)), flush=True)
     return 0
 
-
-if __name__ == "__main__":
-    raise SystemExit(main())
 
 
 def initial_phi_peak(scene: Any, cache: bool | str = True) -> dict[str, Any]:
@@ -123,10 +215,15 @@ def initial_phi_peak(scene: Any, cache: bool | str = True) -> dict[str, Any]:
     tm = collapse_box_2d(MPI.COMM_SELF, si["L_x"], si["L_y"], f.cell_size * d)
     width = f.kernel_width * d if f.kernel == "gaussian" else None
     projector = Projector(tm.mesh, kernel=f.kernel, width=width, spanwise_depth=si["L_z"], space="DG0",
-                          quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d, phi_max=PHI_DENSE, warn=False)
+                          quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d, phi_max=PHI_DENSE,
+                          warn=False)
     st = setup.sim.state
     rep = projector.project(st.x, st.radius).report
     at = (np.asarray(rep.phi_peak_location) / d).round(2).tolist()
     return {"phi_peak": float(rep.phi_peak), "at_d": at,
             "cell_size": f.cell_size, "kernel": f.kernel, "kernel_width": f.kernel_width,
             "depth": scene.geometry.depth, "N": int(st.n), "phi_i": float(setup.column.phi)}
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

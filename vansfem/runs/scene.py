@@ -300,7 +300,7 @@ class FluidParameters:
         target = "any particles.solid_fraction" if phi is None else f"particles.solid_fraction = {phi:g}"
         return (f"{lead} is out of range for {target}: the projected solid fraction would reach "
                 f"phi_i x {amp:.3g} (measured peak/phi_i, x {limits.PROJECTION_MARGIN:g} margin) above "
-                f"{limits.PHI_PROJECTION_LIMIT:g}, where the coupling stops; {which}. Allowed: "
+                f"{limits.PHI_PROJECTION_LIMIT:g}, where the coupling stops; {which}; allowed: "
                 "kernel_width >= 0.5 with cell_size <= 2 kernel_width, or the cell kernel with "
                 "cell_size >= 3.5 (docs/reliability.md, 'Projection')")
 
