@@ -139,15 +139,21 @@ def test_restitution_limit_is_the_verlet_stability_of_the_dashpot():
     assert limits.verlet_amplification(0.5, 0.0) == pytest.approx(1.0, abs=1e-12)
     assert limits.verlet_amplification(2.1, 0.0) > 1.0
     for ds in (5.0, 20.0):
-        e = limits.restitution_limit(ds)
-        above, below = max(limits.contact_amplification(1.01 * e, ds)), max(
-            limits.contact_amplification(0.99 * e, ds))
-        assert above <= 1.0 + 1e-9 < below
+        for modes in (1.0, limits.CHAIN_MODES):
+            e = limits.restitution_limit(ds, modes)
+            above = max(limits.contact_amplification(1.01 * e, ds, modes))
+            below = max(limits.contact_amplification(0.99 * e, ds, modes))
+            assert above <= 1.0 + 1e-9 < below
     with pytest.raises(SceneError, match=r"^contact\.restitution = 1e-06 is out of range for "
-                                         r"contact\.dt_safety = 20: allowed \[0\.00542, 1\]"):
+                                         r"contact\.dt_safety = 20: allowed \[0\.0731, 1\]"):
         ContactParameters(restitution=1e-6)
     # a finer step admits smaller restitutions
-    ContactParameters(restitution=1e-3, dt_safety=40.0)
+    ContactParameters(restitution=1e-3, dt_safety=60.0)
+    # found by the admitted property test: a packed dry column with e = 0.0022 at dt_safety = 27.7 (3x
+    # the binary limit 7.1e-4) ran away at step 64; the chain mode refuses it
+    assert limits.restitution_limit(27.7, modes=1.0) < 0.0022 < limits.restitution_limit(27.7)
+    with pytest.raises(SceneError, match="contact.restitution = 0.0022"):
+        ContactParameters(restitution=0.0022, dt_safety=27.7)
 
 
 def _oblique_collision_energy(e: float, dt_safety: float) -> float:
@@ -173,11 +179,11 @@ def _oblique_collision_energy(e: float, dt_safety: float) -> float:
 
 @pytest.mark.parametrize("dt_safety", [5.0, 10.0])
 def test_the_dem_gains_energy_below_the_restitution_limit_only(dt_safety):
-    # the limit is derived from the one-contact map; the DEM itself must agree: a sticking oblique
+    # the binary limit is derived from the one-contact map; the DEM itself must agree: a sticking oblique
     # collision loses energy above it and gains energy (E_k after > before) below it (measured: 0.46
     # and 0.40 at 1.5 e_min; 1.58 and 2.28 at e_min/10, at dt_safety 5 and 10). The binary contact lasts
     # only a few steps, so just below e_min the amplification has not yet won (0.43 at e_min/2, ds = 5).
-    e = limits.restitution_limit(dt_safety)
+    e = limits.restitution_limit(dt_safety, modes=1.0)
     assert _oblique_collision_energy(1.5 * e, dt_safety) < 1.0
     assert _oblique_collision_energy(0.1 * e, dt_safety) > 1.0
 

@@ -10,6 +10,8 @@ commands that measure them):
   is ζ = −ln e / √(π² + ln² e) in the normal mode and √(7/2) ζ in the tangential one (k_t = 2/7 k_n,
   c_t = α_e √(m* k_t), and the rolling sphere's tangential mass 2/7 m*, so the same ω), and the step is
   Δt = t_c/dt_safety with t_c = π/(ω √(1 − ζ²)) (which grows as e → 0): ω Δt = π/(dt_safety √(1 − ζ²)).
+  It is checked on the fastest mode of a chain of grains, √2 faster and √2 more damped than one pair
+  (`CHAIN_MODES`): a packed column went unstable at 3 × the binary limit.
 - `loosest_admitted_fraction`: the loosest column `dem.packing.prepare_column` reaches against the run's
   friction μ_p, measured (`vansfem.runs.reachable`), made conservative by the measured scatter.
 - `projection_amplification`: the largest projected φ of a prepared column relative to its φ_i, for the
@@ -22,6 +24,7 @@ commands that measure them):
 
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -32,6 +35,8 @@ __all__ = [
     "PROJECTION_MARGIN",
     "loosest_admitted_fraction",
     "projection_amplification",
+    "CHAIN_MODES",
+    "contact_amplification",
     "restitution_limit",
     "verlet_amplification",
 ]
@@ -67,26 +72,44 @@ TANGENTIAL_DAMPING = math.sqrt(3.5)
 """ζ_t/ζ_n: c_t = α_e √(m* k_t) on the tangential mass 2/7 m* of rolling spheres with k_t = 2/7 k_n."""
 
 
-def contact_amplification(restitution: float, dt_safety: float) -> tuple[float, float]:
-    """(normal, tangential) amplification per step of a binary contact at Δt = t_c/dt_safety."""
+CHAIN_MODES = 2.0
+"""s = (ω_max/ω_pair)²: a chain of grains (m, k) has its fastest mode at 2√(k/m) against √(2k/m) for
+one pair; with the dashpot on the same springs its damping ratio grows by the same √s. Chains carry the
+weight of every packed column, so the admitted restitution is checked on that mode."""
+
+
+def contact_amplification(restitution: float, dt_safety: float, modes: float = CHAIN_MODES
+                          ) -> tuple[float, float]:
+    """(normal, tangential) amplification per step at Δt = t_c/dt_safety of the mode √modes × faster.
+
+    Args:
+        restitution: e.
+        dt_safety: t_c/Δt with the binary (pair) contact time t_c.
+        modes: s = (ω/ω_pair)²: 1 for a binary collision, `CHAIN_MODES` for a chain of grains.
+    """
     z = damping_ratio(restitution)
-    h = math.pi / (dt_safety * math.sqrt(1.0 - z * z))
-    return verlet_amplification(h, z), verlet_amplification(h, TANGENTIAL_DAMPING * z)
+    h = math.pi / (dt_safety * math.sqrt(1.0 - z * z)) * math.sqrt(modes)
+    zs = z * math.sqrt(modes)
+    return verlet_amplification(h, zs), verlet_amplification(h, TANGENTIAL_DAMPING * zs)
 
 
-def restitution_limit(dt_safety: float) -> float:
-    """The smallest e whose binary contact the DEM step does not amplify, at Δt = t_c/dt_safety.
+@functools.lru_cache(maxsize=4096)
+def restitution_limit(dt_safety: float, modes: float = CHAIN_MODES) -> float:
+    """The smallest e whose contacts the DEM step does not amplify, at Δt = t_c/dt_safety.
 
-    At e = 1 the step is neutral (|λ| = 1); as e falls the damping first makes it contract, then, once
-    ζ and ω Δt are large together, amplify. The limit is the largest e below which either mode
-    amplifies (bisection on ln e, to 0.1 %). A grain with several contacts has faster modes than the
-    binary one, so this bound is necessary, not sufficient.
+    At e = 1 the step is neutral (|λ| = 1 for ω Δt < 2); as e falls the damping first makes it
+    contract, then, once ζ and ω Δt are large together, amplify. The limit is the largest e below which
+    either mode amplifies (bisection on ln e, to 0.1 %), for the chain mode (`CHAIN_MODES`) by default or
+    the binary collision (``modes=1``). Denser contact networks have faster modes still (up to Z_max
+    times the pair eigenvalue), so the bound is necessary, not sufficient.
     """
     def unstable(x: float) -> bool:
-        return max(contact_amplification(math.exp(-x), dt_safety)) > 1.0 + 1e-9
+        return max(contact_amplification(math.exp(-x), dt_safety, modes)) > 1.0 + 1e-9
 
-    # scan −ln e from the contracting side (e = 0.9) outwards for the first amplifying value
-    lo, hi = -math.log(0.9), None
+    if unstable(-math.log(0.999)):
+        return 1.0
+    # scan −ln e from the contracting side (e = 0.999) outwards for the first amplifying value
+    lo, hi = -math.log(0.999), None
     x = lo
     while x < 60.0:
         x *= 1.25

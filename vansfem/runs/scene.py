@@ -172,8 +172,8 @@ class ContactParameters:
         max_overlap: δ/d expected at the floor under the weight of the column, (0, 0.05]; the
             normal stiffness follows from it, k_n = m g (H_i/d) / (max_overlap · d) (linear law), so
             that a scene is stiff enough whatever its grain size.
-        restitution: e in [e_min, 1], where e_min(dt_safety) is the smallest e whose contact the DEM
-            step does not amplify (`vansfem.runs.limits.restitution_limit`: 0.0054 at dt_safety = 20).
+        restitution: e in [e_min, 1], where e_min(dt_safety) is the smallest e whose contacts the DEM
+            step does not amplify (`vansfem.runs.limits.restitution_limit`: 0.073 at dt_safety = 20).
         friction: μ_p in [0, 10].
         dt_safety: the DEM step is t_c / dt_safety, [5, 1000].
     """
@@ -192,8 +192,9 @@ class ContactParameters:
                 f"contact.restitution = {self.restitution:g} is out of range for contact.dt_safety = "
                 f"{self.dt_safety:g}: allowed [{e_min:.3g}, 1] (the dashpot's damping ratio "
                 f"zeta = -ln e/sqrt(pi^2 + ln^2 e) = {limits.damping_ratio(self.restitution):.3f} makes "
-                f"the velocity-Verlet step at dt = t_c/{self.dt_safety:g} amplify a contact by "
-                f"{max(normal, tangential):.3g} per step, so the run gains energy; raise dt_safety or e)")
+                f"the velocity-Verlet step at dt = t_c/{self.dt_safety:g} amplify the fastest mode of a "
+                f"chain of grains by {max(normal, tangential):.3g} per step, so the run gains energy; "
+                f"raise dt_safety or e)")
 
     def validate(self) -> None:
         """Raise `SceneError` for out-of-range contact parameters (checked on construction too)."""
@@ -413,7 +414,15 @@ class Scene:
                 f"{c.friction:g}: allowed [{loosest:.4f}, {upper}]: the column preparation relaxes the "
                 f"bed under this friction and cannot hold it looser (measured loosest + scatter - half "
                 f"the preparation tolerance, docs/reliability.md); {hint}")
+        g = self.geometry
         if not f.enabled:
+            if g.needs_cut:
+                need = max(PREPARATION_MINIMUM[0], PREPARATION_MINIMUM[1] / g.aspect_ratio)
+                raise SceneError(
+                    f"geometry.column_length = {g.column_length!r} is out of range for fluid.model = 'none' "
+                    f"with geometry.aspect_ratio = {g.aspect_ratio:g}: allowed [{need:.4g}, 200] (L_i/d >= 8 "
+                    f"and H_i/d >= 6, the smallest column dem.packing prepares; only the IBM and VANS "
+                    f"runner, vansfem.runs.ibm_collapse, cuts a smaller column from a larger one)")
             return
         if f.density is not None and f.density >= p.density:
             raise SceneError(
@@ -431,7 +440,6 @@ class Scene:
             lam = _get(si, "penalty_number")
             check("fluid.penalty_number (from time.fluid_step)", lam, 0.1 <= lam <= 1e6, "[0.1, 1e6]")
             return
-        g = self.geometry
         lx, ly, lz = g.tank_length * g.column_length, g.tank_height * g.column_length, g.depth
         if f.cell_size > min(lx, ly) / 2:
             raise SceneError(f"fluid.cell_size = {f.cell_size!r} d is out of range: the tank is "
@@ -600,17 +608,17 @@ def ibm_cost(scene: Scene, step_rate: float = IBM_STEP_RATE, bytes_per_dof: floa
             "penalty_number": si["penalty_number"], "dt_fluid": si["dt_fluid"], "end_time": t_end}
 
 
-VANS_BYTES_PER_DOF = 2.8e3
+VANS_BYTES_PER_DOF = 2.9e3
 """Resident memory per Taylor–Hood dof of a 2D VANS run with MUMPS [bytes]: the marginal peak RSS between
-12,770 and 50,161 dofs (382 → 482 MB, one rank, docs/reliability.md "Memory"). A direct solver's fill grows
-faster than linearly, so large meshes need more."""
+12,770 and 50,161 dofs (389.6 → 492.9 MiB, one rank, docs/reliability.md "Memory"). A direct solver's fill
+grows faster than linearly, so large meshes need more."""
 
-DEM_BYTES_PER_GRAIN = 1.7e3
-"""Resident memory per grain of the DEM [bytes]: the marginal peak RSS of dry runs between 207 and 1265
-grains (227.8 → 229.5 MB, docs/reliability.md "Memory")."""
+DEM_BYTES_PER_GRAIN = 2.5e3
+"""Resident memory per grain of the DEM [bytes], an upper bound: the peak RSS of dry runs of 239 to 1415
+grains differs by less than 3 MiB (docs/reliability.md "Memory")."""
 
-BASE_MEMORY_GB = {"dry": 0.23, "fluid": 0.36}
-"""Peak RSS of the smallest runs measured (207 grains; 3473 dofs): the interpreter, numba and, with a
+BASE_MEMORY_GB = {"dry": 0.25, "fluid": 0.385}
+"""Peak RSS of the smallest runs measured (239 grains; 3473 dofs): the interpreter, numba and, with a
 fluid, dolfinx/PETSc [GB per rank]."""
 
 
