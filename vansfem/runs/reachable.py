@@ -7,8 +7,9 @@ options) relaxed under μ_p: `measure_loosest` builds exactly that one deposit (
 `dem.packing._deposit`, with the same grain count rule) and returns its measured φ_i.
 
 It depends on μ_p most, on the spanwise period L_z (a short period frustrates the packing: looser) and,
-by a few 10⁻³, on the seed and the column size. The table `LOOSEST` holds what
-``python -m vansfem.runs.reachable`` measures (docs/reliability.md gives the numbers and the command).
+by up to 0.012, on the seed, the column size and the polydispersity. `vansfem.runs.limits` holds what
+``python -m vansfem.runs.reachable`` measures (docs/reliability.md gives the numbers); ``--projection``
+measures the projected peak φ of prepared columns (`initial_phi_peak`) and ``--memory`` the peak RSS.
 """
 
 from __future__ import annotations
@@ -21,10 +22,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["LOOSEST_MEASURED", "measure_loosest"]
-
-# (μ_p, L_z/d, L_i/d, a, seed) -> loosest φ_i, measured by `main` (docs/reliability.md, "Preparation").
-LOOSEST_MEASURED: dict[tuple[float, float, float, float, int], float] = {}
+__all__ = ["GRID", "MEMORY_GRID", "PROJECTION_GRID", "initial_phi_peak", "measure_loosest", "peak_memory"]
 
 
 def measure_loosest(friction: float, depth: float, length: float = 16.0, aspect_ratio: float = 0.5,
