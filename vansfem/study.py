@@ -1,23 +1,34 @@
-"""Convergence studies: run a case on a sequence of meshes (or time steps), tabulate errors and rates.
+"""Studies: convergence on a sequence of meshes (or time steps), and a scene run with several closures.
 
 ``convergence_study(case, levels, ...)`` calls ``case(level)`` → dict with at least the step size
 (``"h"`` or ``"dt"``), ``"dofs"`` and the error norms; it times each call, fits the observed order
 ``np.polyfit(log h, log e, 1)`` per error, and writes ``<name>.csv``, ``<name>.md`` and a log–log
 ``<name>.png`` (rank 0).
+
+``compare_closures(scene, closures=[...], out=...)`` runs one collapse scene once per closure setting
+(changes to the scene's fluid section, e.g. ``{"drag_exponent": 3}`` or ``"viscosity_order=3"``) through
+the collapse runner and writes the table of the final state — (X_f − L_i)/L_i, X_f/L_i, (2X_g − L_i)/L_i,
+(2Y_g − H_i)/H_i, T95 √(g/H_i), the RMS gap of X_f(t) to the first setting in d, wall time — as
+``closures.csv`` and ``closures.md``, and the overlay ``closures.png`` of the runout (X_f(t) − L_i)/L_i
+against t √(g/H_i), one curve per setting (docs/closures.md).
 """
 
 from __future__ import annotations
 
 import csv
+import dataclasses
+import math
+import re
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-__all__ = ["ConvergenceTable", "convergence_study", "observed_rate"]
+__all__ = ["ClosureComparison", "ConvergenceTable", "compare_closures", "convergence_study", "observed_rate",
+           "parse_closure"]
 
 
 def observed_rate(h: Sequence[float], e: Sequence[float]) -> float:
@@ -156,6 +167,255 @@ def _plot(table: ConvergenceTable, path: Path, title: str) -> None:
     ax.set_title(title)
     ax.grid(True, which="both", alpha=0.3)
     ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ---------------------------------------------------------------------------------------------
+# Closure comparison: one scene, several closures
+# ---------------------------------------------------------------------------------------------
+
+CLOSURE_COLUMNS = ("label", "changes", "status", "runout", "X_f/L_i", "xg_star", "yg_star", "T95",
+                   "front_gap_d", "fluid_steps", "wall_time_s")
+"""The columns of the closure table (CSV and Markdown), in order."""
+
+
+def _parse_value(text: str) -> Any:
+    low = text.strip().lower()
+    if low in ("true", "false"):
+        return low == "true"
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text.strip().strip("'\"")
+
+
+def parse_closure(spec: str | Mapping[str, Any]) -> dict[str, Any]:
+    """One closure setting as a dict of scene changes (and an optional ``label``).
+
+    A string is ``key=value[,key=value...]`` (``"drag_exponent=3"``, ``"viscosity_order=3,label=KD"``,
+    ``"drag_law=beetstra,time.fluid_step=0.002"``); a key without a section is a key of the scene's
+    fluid section, ``section.key`` names another section. Values are read as bool, int, float or text.
+
+    Raises:
+        ValueError: an empty setting or a malformed ``key=value`` pair, naming it.
+    """
+    if isinstance(spec, Mapping):
+        out = dict(spec)
+    elif isinstance(spec, str):
+        out = {}
+        for part in (p for p in spec.split(",") if p.strip()):
+            if "=" not in part:
+                raise ValueError(f"closure {spec!r}: {part!r} is not key=value")
+            k, v = part.split("=", 1)
+            out[k.strip()] = _parse_value(v)
+    else:
+        raise ValueError(f"closure {spec!r}: allowed a 'key=value,...' string or a mapping")
+    if not {k for k in out if k != "label"}:
+        raise ValueError(f"closure {spec!r}: no scene key to change")
+    return out
+
+
+def _label(changes: Mapping[str, Any]) -> str:
+    if "label" in changes:
+        return str(changes["label"])
+    return ", ".join(f"{k}={v}" for k, v in changes.items())
+
+
+def _replace_section(scene: Any, section: str, values: Mapping[str, Any]) -> Any:
+    """The scene with ``values`` replaced in one section, validated again (dataclass or pydantic)."""
+    sec = getattr(scene, section, None)
+    if sec is None:
+        raise ValueError(f"scene section {section!r} does not exist")
+    if dataclasses.is_dataclass(sec):
+        known = [f.name for f in dataclasses.fields(sec)]
+    else:                                                  # a pydantic model
+        known = list(type(sec).model_fields)
+    unknown = sorted(set(values) - set(known))
+    if unknown:
+        raise ValueError(
+            f"{', '.join(section + '.' + k for k in unknown)}: the scene has no such key (allowed "
+            f"{sorted(known)}); a drag or viscosity law beyond (3.1)/(3.2) needs the scene keys of "
+            "docs/closures.md §4")
+    if dataclasses.is_dataclass(scene):
+        return dataclasses.replace(scene, **{section: dataclasses.replace(sec, **values)})
+    data = scene.model_dump()
+    data[section] = {**data[section], **values}
+    return type(scene).model_validate(data)
+
+
+def _apply(scene: Any, changes: Mapping[str, Any]) -> Any:
+    by_section: dict[str, dict[str, Any]] = {}
+    for key, value in changes.items():
+        if key == "label":
+            continue
+        section, _, name = key.rpartition(".")
+        by_section.setdefault(section or "fluid", {})[name] = value
+    for section, values in by_section.items():
+        scene = _replace_section(scene, section, values)
+    return scene
+
+
+def _slug(text: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", text).strip("_") or "closure"
+
+
+@dataclass
+class ClosureComparison:
+    """The result of `compare_closures`.
+
+    Attributes:
+        rows: one dict per closure setting, with the keys of `CLOSURE_COLUMNS`.
+        series: per label, (t √(g/H_i), (X_f − L_i)/L_i) over the run.
+        files: the table and figure written (closures.csv, closures.md, closures.png).
+    """
+
+    rows: list[dict[str, Any]]
+    series: dict[str, tuple[np.ndarray, np.ndarray]]
+    files: list[Path] = field(default_factory=list)
+
+    def to_markdown(self) -> str:
+        """The table as GitHub Markdown."""
+        head = ["closure", "status", "(X_f − L_i)/L_i", "X_f/L_i", "(2X_g − L_i)/L_i", "(2Y_g − H_i)/H_i",
+                "T95 √(g/H_i)", "X_f gap [d]", "fluid steps", "wall [s]"]
+        lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        for r in self.rows:
+            cells = [r["label"], r["status"], f"{r['runout']:.4f}", f"{r['X_f/L_i']:.4f}",
+                     f"{r['xg_star']:.4f}", f"{r['yg_star']:.4f}", f"{r['T95']:.3f}",
+                     f"{r['front_gap_d']:.3f}", f"{r['fluid_steps']}", f"{r['wall_time_s']:.1f}"]
+            lines.append("| " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
+
+def _rank() -> int:
+    try:
+        from mpi4py import MPI
+    except ImportError:  # pragma: no cover
+        return 0
+    return MPI.COMM_WORLD.rank
+
+
+def compare_closures(scene: Any, closures: Sequence[str | Mapping[str, Any]], out: str | Path, *,
+                     fluid_step: float | None = None, run: Callable[..., dict[str, Any]] | None = None,
+                     **run_options: Any) -> ClosureComparison:
+    """Run ``scene`` once per closure setting and tabulate the collapse (module docstring).
+
+    Every setting is validated (the scene's own validator) before the first run, so that a bad one is
+    refused before anything runs.
+
+    Args:
+        scene: the collapse scene (with a VANS fluid).
+        closures: the settings, each a ``"key=value,..."`` string or a mapping of scene changes
+            (`parse_closure`), e.g. ``[{"drag_exponent": 1}, {"drag_exponent": 3}]``.
+        out: folder; each run writes into ``out/<label>/``, the table and figure into ``out``.
+        fluid_step: Δt_f √(g/H_i) for every run (None: each setting's own): one step for all compares
+            the laws alone.
+        run: the runner ``run(scene, folder, **run_options) -> summary`` (default
+            `vansfem.runs.collapse.run_collapse`).
+        **run_options: passed to the runner (default ``progress=False``).
+
+    Returns:
+        The `ClosureComparison` (on every rank; only rank 0 writes the files).
+
+    Raises:
+        ValueError: no settings, a duplicate label, an unknown scene key, or a setting the scene's
+            validator refuses (its message names the parameter).
+    """
+    if not closures:
+        raise ValueError("closures = []: give at least one closure setting")
+    if not getattr(getattr(scene, "fluid", None), "enabled", True) or \
+            getattr(scene.fluid, "model", "A") in ("none", "ibm"):
+        raise ValueError(f"fluid.model = {scene.fluid.model!r}: compare_closures needs a VANS scene "
+                         "('A' or 'B')")
+    if fluid_step is not None and not (math.isfinite(fluid_step) and 0 < fluid_step <= 1):
+        raise ValueError(f"fluid_step = {fluid_step!r} is out of range: allowed (0, 1] (in sqrt(H_i/g))")
+    if run is None:
+        from vansfem.runs.collapse import run_collapse as run
+    run_options.setdefault("progress", False)
+    settings = [parse_closure(c) for c in closures]
+    labels = [_label(c) for c in settings]
+    if fluid_step is not None:
+        settings = [{**c, "time.fluid_step": fluid_step} for c in settings]
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"closure labels {labels} are not distinct: give each setting a label")
+    scenes = [_apply(scene, c) for c in settings]            # validated, all of them, before any run
+    out = Path(out)
+    rank = _rank()
+    rows: list[dict[str, Any]] = []
+    series: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    x_f: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for label, setting, sc in zip(labels, settings, scenes, strict=True):
+        folder = out / _slug(label)
+        t0 = time.perf_counter()
+        summary = run(sc, folder, **run_options)
+        wall = float(summary.get("wall_time_s", time.perf_counter() - t0))
+        row: dict[str, Any] = {"label": label,
+                               "changes": {k: v for k, v in setting.items() if k != "label"},
+                               "status": summary.get("status", ""),
+                               "T95": float(summary.get("T95", math.nan)),
+                               "fluid_steps": summary.get("fluid_steps", ""), "wall_time_s": wall}
+        if rank == 0:
+            from dem.diagnostics import load_timeseries
+
+            ts = load_timeseries(folder / "timeseries.csv")
+            si = summary.get("si") or sc.si()
+            row.update(runout=float(ts["runout"][-1]), xg_star=float(ts["xg_star"][-1]),
+                       yg_star=float(ts["yg_star"][-1]), **{"X_f/L_i": float(ts["X_f"][-1] / si["L_i"])})
+            series[label] = (ts["t_star"], ts["runout"])
+            x_f[label] = (ts["t_star"], ts["X_f"] / si["d"])
+        rows.append(row)
+    if rank == 0:
+        t_ref, x_ref = x_f[labels[0]]
+        for row in rows:
+            t, x = x_f[row["label"]]
+            t_end = min(t[-1], t_ref[-1])
+            grid = t_ref[t_ref <= t_end]
+            row["front_gap_d"] = float(np.sqrt(np.mean((np.interp(grid, t, x) - x_ref[: grid.size]) ** 2)))
+    table = ClosureComparison(rows, series)
+    table.files = [out / "closures.csv", out / "closures.md", out / "closures.png"]
+    if rank == 0:
+        out.mkdir(parents=True, exist_ok=True)
+        _write_closure_csv(table, table.files[0])
+        name = getattr(scene, "name", "scene")
+        table.files[1].write_text(f"# Closure comparison: {name}\n\n" + table.to_markdown())
+        _plot_closures(table, table.files[2], f"{name}: runout per closure")
+    try:
+        from mpi4py import MPI
+
+        comm = MPI.COMM_WORLD
+        if comm.size > 1:
+            table.rows = comm.bcast(table.rows, root=0)
+            table.series = comm.bcast(table.series, root=0)
+    except ImportError:  # pragma: no cover
+        pass
+    return table
+
+
+def _write_closure_csv(table: ClosureComparison, path: Path) -> None:
+    with path.open("w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(CLOSURE_COLUMNS)
+        for r in table.rows:
+            w.writerow([r["changes"] if c == "changes" else r.get(c, "") for c in CLOSURE_COLUMNS])
+
+
+def _plot_closures(table: ClosureComparison, path: Path, title: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for label, (t, runout) in table.series.items():
+        ax.plot(t, runout, label=label)
+    ax.set_xlabel("t sqrt(g/H_i)")
+    ax.set_ylabel("(X_f - L_i)/L_i")
+    ax.set_title(title, fontsize=10)
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -251,8 +251,8 @@ def _terms(scene: Any, model: str, st: float, r: float, regime: str, re_col: flo
          f"{FREE_FALL_MARGIN * R_C:g}: drag slows the fall by O(1/St) = {1 / st:.2g} and buoyancy lightens "
          f"the grains by 1/r^2 = {1 / r**2:.2g}; a dry run (no buoyancy) is the free-fall limit")
         if drop_fluid else
-        (f"regime {regime}: the fluid sets the grains' velocity (St = {st:.3g}, r = {r:.3g}); a dry run "
-         f"needs St >= {FREE_FALL_MARGIN * ST_C:g} and r >= {FREE_FALL_MARGIN * R_C:g}")))
+        (f"in the {regime} regime the fluid sets the grains' velocity (St = {st:.3g}, r = {r:.3g}); a dry "
+         f"run needs St >= {FREE_FALL_MARGIN * ST_C:g} and r >= {FREE_FALL_MARGIN * R_C:g}")))
     if model == "ibm":
         return out
     inertia = re_h >= RE_INERTIA
@@ -269,12 +269,12 @@ def _terms(scene: Any, model: str, st: float, r: float, regime: str, re_col: flo
     out.append(Term("the Re_p correction of the drag", "fluid.reynolds_correction", correction,
                     _fluid_key(scene, "reynolds_correction"), correction, reason))
     order = {"viscous": 1, "inertial": 1, "free-fall": 0}[regime]
-    why = {"viscous": "viscous regime: the suspension's viscous stress matters; order 1 (Einstein) suffices "
-                      "for the collapse (seed §3.2.2: the viscosity model acts less than the drag); order 3 "
-                      "reproduces the seed's IBM/DEM eta_eff in the dense pile",
-           "inertial": "inertial regime: the grains' motion is set by fluid inertia and drag; order 1 is "
-                       "enough",
-           "free-fall": "free fall: the fluid's stress barely acts on the grains; order 0 (eta_eff = eta)"}
+    why = {"viscous": "in the viscous regime the suspension's viscous stress matters; order 1 (Einstein) "
+                      "suffices for the collapse (seed §3.2.2: the viscosity model acts less than the drag); "
+                      "order 3 reproduces the seed's IBM/DEM eta_eff in the dense pile",
+           "inertial": "in the inertial regime the grains' motion is set by fluid inertia and drag; order 1 "
+                       "is enough",
+           "free-fall": "in free fall the fluid's stress barely acts on the grains; order 0 (eta_eff = eta)"}
     out.append(Term("the eta_eff order", "fluid.viscosity_order", order > 0,
                     _fluid_key(scene, "viscosity_order"), order, why[regime]))
     three_d = re_h > RE_COLUMN_3D
