@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["ClosureComparison", "ConvergenceTable", "compare_closures", "convergence_study", "observed_rate",
-           "parse_closure"]
+__all__ = ["ClosureComparison", "ConvergenceTable", "closures_main", "compare_closures", "convergence_study",
+           "observed_rate", "parse_closure", "quick_scene"]
 
 
 def observed_rate(h: Sequence[float], e: Sequence[float]) -> float:
@@ -225,29 +225,17 @@ def _label(changes: Mapping[str, Any]) -> str:
     return ", ".join(f"{k}={v}" for k, v in changes.items())
 
 
-def _replace_section(scene: Any, section: str, values: Mapping[str, Any]) -> Any:
-    """The scene with ``values`` replaced in one section, validated again (dataclass or pydantic)."""
+def _section_keys(scene: Any, section: str) -> list[str]:
     sec = getattr(scene, section, None)
     if sec is None:
         raise ValueError(f"scene section {section!r} does not exist")
     if dataclasses.is_dataclass(sec):
-        known = [f.name for f in dataclasses.fields(sec)]
-    else:                                                  # a pydantic model
-        known = list(type(sec).model_fields)
-    unknown = sorted(set(values) - set(known))
-    if unknown:
-        raise ValueError(
-            f"{', '.join(section + '.' + k for k in unknown)}: the scene has no such key (allowed "
-            f"{sorted(known)}); a drag or viscosity law beyond (3.1)/(3.2) needs the scene keys of "
-            "docs/closures.md §4")
-    if dataclasses.is_dataclass(scene):
-        return dataclasses.replace(scene, **{section: dataclasses.replace(sec, **values)})
-    data = scene.model_dump()
-    data[section] = {**data[section], **values}
-    return type(scene).model_validate(data)
+        return [f.name for f in dataclasses.fields(sec)]
+    return list(type(sec).model_fields)                 # a pydantic model
 
 
 def _apply(scene: Any, changes: Mapping[str, Any]) -> Any:
+    """The scene with ``changes`` (``key`` of the fluid section or ``section.key``), validated once."""
     by_section: dict[str, dict[str, Any]] = {}
     for key, value in changes.items():
         if key == "label":
@@ -255,8 +243,20 @@ def _apply(scene: Any, changes: Mapping[str, Any]) -> Any:
         section, _, name = key.rpartition(".")
         by_section.setdefault(section or "fluid", {})[name] = value
     for section, values in by_section.items():
-        scene = _replace_section(scene, section, values)
-    return scene
+        known = _section_keys(scene, section)
+        unknown = sorted(set(values) - set(known))
+        if unknown:
+            raise ValueError(
+                f"{', '.join(section + '.' + k for k in unknown)}: the scene has no such key (allowed "
+                f"{sorted(known)}); a drag or viscosity law beyond (3.1)/(3.2) needs the scene keys of "
+                "docs/closures.md §4")
+    if dataclasses.is_dataclass(scene):               # one replace: the scene validates all changes at once
+        return dataclasses.replace(scene, **{sec: dataclasses.replace(getattr(scene, sec), **values)
+                                             for sec, values in by_section.items()})
+    data = scene.model_dump()
+    for sec, values in by_section.items():
+        data[sec] = {**data[sec], **values}
+    return type(scene).model_validate(data)
 
 
 def _slug(text: str) -> str:
@@ -419,3 +419,57 @@ def _plot_closures(table: ClosureComparison, path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def quick_scene(end_time: float = 0.5) -> Any:
+    """The quick collapse of the tests: a = 0.5, L_i = 12 d, L_z = 3 d, St = 0.5, r = 1.6, φ_i = 0.58."""
+    from vansfem.runs.scene import Scene
+
+    return Scene.from_dict({"name": "quick-collapse",
+                            "geometry": {"aspect_ratio": 0.5, "column_length": 12.0, "depth": 3.0},
+                            "fluid": {"model": "A", "stokes": 0.5, "density_ratio": 1.6},
+                            "time": {"end_time": end_time, "rest_energy": 1e-5}, "output": {"frames": 1}})
+
+
+def closures_main(argv: list[str] | None = None) -> int:
+    """``python -m vansfem.study SCENE.toml|--quick --closure K=V[,K=V] ... --out DIR [--fluid-step F]``.
+
+    The command-line form of `compare_closures` (what ``vansfem study --closure`` will call): prints the
+    Markdown table (rank 0) and returns 0, or 2 for a refused scene or setting.
+    """
+    import argparse
+    import sys
+
+    parser = argparse.ArgumentParser(prog="python -m vansfem.study",
+                                     description="run one scene with several closures (docs/closures.md)")
+    parser.add_argument("scene", nargs="?", help="scene TOML file (or --quick)")
+    parser.add_argument("--quick", action="store_true", help="the quick collapse of the tests")
+    parser.add_argument("--end-time", type=float, default=None,
+                        help="t_end sqrt(g/H_i) (default: the scene's)")
+    parser.add_argument("--closure", action="append", required=True,
+                        help="a setting, e.g. drag_exponent=3 or viscosity_order=3,label=order3 (repeat)")
+    parser.add_argument("--fluid-step", type=float, default=None, help="one fluid step for every run")
+    parser.add_argument("--out", required=True, help="output folder")
+    args = parser.parse_args(argv)
+    from vansfem.runs.scene import SceneError, load_scene
+
+    try:
+        if args.quick:
+            scene = quick_scene(0.5 if args.end_time is None else args.end_time)
+        elif args.scene:
+            scene = load_scene(args.scene)
+            if args.end_time is not None:
+                scene = _apply(scene, {"time.end_time": args.end_time})
+        else:
+            parser.error("give a scene file or --quick")
+        table = compare_closures(scene, args.closure, args.out, fluid_step=args.fluid_step)
+    except (SceneError, ValueError) as err:
+        print(f"vansfem study: {err}", file=sys.stderr)
+        return 2
+    if _rank() == 0:
+        print(table.to_markdown())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(closures_main())
