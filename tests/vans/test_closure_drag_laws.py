@@ -92,7 +92,7 @@ def test_closure_beetstra_reduces_to_van_der_hoef_at_zero_reynolds():
 
 
 def test_closure_beetstra_inertial_term_by_hand():
-    # Beetstra et al. (2007) eq. (31) at φ = 0.4, Re = 100, computed by hand:
+    # Beetstra et al. (2007), their F(φ, Re), at φ = 0.4, Re = 100, computed by hand:
     #   F0 = 10·0.4/0.36 + 0.36·(1 + 1.5·0.632456) = 11.111111 + 0.701526 = 11.812637
     #   F1 = 0.413·100/(24·0.36) · (1/0.6 + 3·0.4·0.6 + 8.4·100^−0.343)/(1 + 10^1.2 · 100^−1.3)
     #      = 4.780093 · (1.666667 + 0.72 + 8.4·0.206063)/(1 + 15.848932·0.0025119)
@@ -127,7 +127,7 @@ def test_closure_gidaspow_wen_yu_branch():
     # Re ≥ 1000: Newton's C_D = 0.44, F = 0.44 Re/24 ε^−1.65; at φ → 0, Re = 2000: 36.6667
     with pytest.warns(C.ClosureRangeWarning, match="re_p"):       # beyond the stated 1000
         assert law.normalised_force(1e-9, 2000.0) == pytest.approx(0.44 * 2000 / 24, rel=1e-6)
-    # Wen–Yu's ε^−4.7 total is Richardson–Zaki's low-Re n = 4.65 in the model-A balance (exact at Re → 0)
+    # Wen–Yu's voidage ε^−3.65 in F gives Richardson–Zaki's low-Re n = 4.65 in the model-A balance (Re → 0)
     assert C.richardson_zaki_exponent(law, 0.1, 1e-6) == pytest.approx(4.65, abs=2e-3)
 
 

@@ -304,7 +304,7 @@ def drag_beetstra(phi: Any, eta: float, d: float, rho_f: float = 0.0, slip: Any 
     Re → 0 give F = 1, Stokes' 3πηd per grain. The inertial term is evaluated with numerator and
     denominator multiplied by Re^((1+4φ)/2), so that it is finite (→ 0) at Re = 0.
 
-    Source: R. Beetstra, M. A. van der Hoef & J. A. M. Kuipers, AIChE J. 53 (2007) 489–501, eq. (31)
+    Source: R. Beetstra, M. A. van der Hoef & J. A. M. Kuipers, AIChE J. 53 (2007) 489–501
     (the monodisperse form; the polydisperse correction of the paper is not implemented).
     Validity: 0 ≤ φ ≤ 0.6 (lattice-Boltzmann data 0.1 ≤ φ ≤ 0.6; φ → 0 is Stokes by construction),
     0 ≤ Re_p ≤ 1000.
@@ -793,3 +793,62 @@ def richardson_zaki_exponent(law: DragLaw, phi: float, archimedes: float) -> flo
     v = hindered_settling_reynolds(law, phi, archimedes)
     v_t = hindered_settling_reynolds(law, 0.0, archimedes)
     return math.log(v / v_t) / math.log(1.0 - phi)
+
+
+def tables_markdown() -> str:
+    """The closure tables of docs/closures.md (``python -m vansfem.vans.closures`` prints them)."""
+    phis = (0.1, 0.2, 0.3, 0.4, 0.5, 0.6)
+    laws = [("(3.1) xi = 1", drag_law("lacaze", xi=1.0)), ("(3.1) xi = 3", drag_law("lacaze", xi=3.0)),
+            ("Di Felice", drag_law("di-felice")), ("Beetstra", drag_law("beetstra")),
+            ("Gidaspow", drag_law("gidaspow"))]
+    out = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ClosureRangeWarning)
+        for re_p in (0.0, 10.0, 100.0):
+            out.append(f"F = F_d/(3 pi eta d eps|w|) at Re_p = {re_p:g}\n")
+            out.append("| law | " + " | ".join(f"phi = {p:g}" for p in phis) + " |")
+            out.append("|---|" + "---|" * len(phis))
+            for name, law in laws:
+                vals = [float(law.normalised_force(p, re_p)) for p in phis]
+                out.append(f"| {name} | " + " | ".join(f"{v:.4g}" for v in vals) + " |")
+            out.append("")
+        ref = float(drag_law("beetstra").normalised_force(0.4, 0.0))
+        out.append("F/F_vdH at phi = 0.4, Re_p -> 0 (F_vdH = van der Hoef et al. 2005 = Beetstra at Re = 0 = "
+                   f"{ref:.4f})\n")
+        out.append("| law | F | F/F_vdH |")
+        out.append("|---|---|---|")
+        for name, law in laws:
+            f = float(law.normalised_force(0.4, 0.0))
+            out.append(f"| {name} | {f:.4f} | {f / ref:.4f} |")
+        out.append("")
+        out.append("Gidaspow's switch at eps = 0.8: beta(Ergun)/beta(Wen-Yu)\n")
+        out.append("| Re_p | 0 | 1 | 10 | 100 | 1000 |")
+        out.append("|---|---|---|---|---|---|")
+        g = drag_law("gidaspow")
+        jumps = [float(g.dimensionless(0.2 + 1e-12, re) / g.dimensionless(0.2 - 1e-12, re))
+                 for re in (0.0, 1.0, 10.0, 100.0, 1000.0)]
+        out.append("| ratio | " + " | ".join(f"{j:.4f}" for j in jumps) + " |")
+        out.append("")
+        out.append("Richardson-Zaki exponent n (v/v_t = eps^n) implied in the model-A balance, phi = 0.1\n")
+        out.append("| law | Ar = 1e-3 (Re_t ~ 6e-5) | Ar = 1e9 (Re_t ~ 5e4) |")
+        out.append("|---|---|---|")
+        for name, law in laws:
+            n_lo = richardson_zaki_exponent(law, 0.1, 1e-3)
+            n_hi = richardson_zaki_exponent(law, 0.1, 1e9)
+            out.append(f"| {name} | {n_lo:.3f} | {n_hi:.3f} |")
+        out.append("| Richardson & Zaki (1954) | 4.65 | 2.39 |")
+        out.append("")
+        vphis = (0.05, 0.1, 0.3, 0.5, 0.6)
+        vlaws = [(f"series order {k}", viscosity_law("series", order=k)) for k in range(4)]
+        vlaws += [("Krieger-Dougherty phi_m = 0.64", viscosity_law("krieger-dougherty", phi_max=0.64)),
+                  ("Eilers phi_m = 0.64", viscosity_law("eilers", phi_max=0.64))]
+        out.append("eta_eff/eta\n")
+        out.append("| law | " + " | ".join(f"phi = {p:g}" for p in vphis) + " |")
+        out.append("|---|" + "---|" * len(vphis))
+        for name, law in vlaws:
+            out.append(f"| {name} | " + " | ".join(f"{float(law(p)):.4g}" for p in vphis) + " |")
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    print(tables_markdown())
