@@ -23,7 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["ContactModel", "restitution_damping_factor", "HERTZ_CONTACT_TIME_FACTOR"]
+from .stability import NORMAL_THETA, TANGENTIAL_THETA, ContactMode
+from .validation import real_number
+
+__all__ = ["ContactModel", "restitution_damping_factor", "HERTZ_CONTACT_TIME_FACTOR",
+           "TANGENTIAL_MASS_FACTOR"]
 
 # ∫_0^1 dx / √(1 − x^{5/2}) = (2/5) B(2/5, 1/2): the elastic Hertz contact lasts
 # t_c = 2 · 1.4716 · δ_max / v (Johnson, Contact Mechanics, 1985, §11.4).
@@ -31,6 +35,10 @@ _HERTZ_HALF = 0.4 * math.gamma(0.4) * math.gamma(0.5) / math.gamma(0.9)
 HERTZ_CONTACT_TIME_FACTOR = 2.0 * _HERTZ_HALF
 
 LAW_CODES = {"linear": 0, "hertz": 1}
+
+TANGENTIAL_MASS_FACTOR = 2.0 / 7.0
+"""m_t / m*: the effective mass of the tangential motion of a contact between solid spheres
+(I = 2/5 m r²): 1/m_t = 1/m_i + 1/m_j + r_i²/I_i + r_j²/I_j = 7/(2 m*) (also against a wall)."""
 
 
 def restitution_damping_factor(e: float) -> float:
@@ -67,44 +75,34 @@ class ContactModel:
     tangential_damping: bool = True
 
     def __post_init__(self) -> None:
-        if self.law not in LAW_CODES:
+        if not isinstance(self.law, str) or self.law not in LAW_CODES:
             raise ValueError(f"law = {self.law!r} is invalid; allowed: 'linear' or 'hertz'")
-        e = self.restitution
-        if not (isinstance(e, int | float) and math.isfinite(e) and 0.0 < e <= 1.0):
-            raise ValueError(f"restitution e = {e!r} is invalid; allowed range: 0 < e <= 1")
-        mu = self.friction
-        if not (isinstance(mu, int | float) and math.isfinite(mu) and mu >= 0.0):
-            raise ValueError(f"friction mu_p = {mu!r} is invalid; allowed range: mu_p >= 0")
+        if not isinstance(self.tangential_damping, bool | np.bool_):
+            raise TypeError(f"tangential_damping = {self.tangential_damping!r} is invalid; allowed: True "
+                            "or False")
+
+        def field(name: str, symbol: str, unit: str, ok, allowed: str) -> None:
+            value = getattr(self, name)
+            law = "Hertz" if self.law == "hertz" else "linear"
+            if value is None:
+                raise ValueError(f"{name} {symbol} = None{unit} is invalid for the {law} law; allowed "
+                                 f"range: {allowed}")
+            v = real_number(f"{name} {symbol}{unit and ' [' + unit.strip() + ']'}", value, allowed)
+            if not (math.isfinite(v) and ok(v)):
+                raise ValueError(f"{name} {symbol} = {value!r}{unit} is invalid; allowed range: {allowed}")
+            object.__setattr__(self, name, v)  # numpy scalars become floats (JSON, equality)
+
+        field("restitution", "e", "", lambda v: 0.0 < v <= 1.0, "0 < e <= 1")
+        field("friction", "mu_p", "", lambda v: v >= 0.0, "mu_p >= 0")
         if self.law == "linear":
-            kn = self.stiffness_normal
-            if kn is None or not (math.isfinite(kn) and kn > 0.0):
-                raise ValueError(
-                    f"stiffness_normal k_n = {kn!r} N/m is invalid for the linear law; "
-                    "allowed range: 0 < k_n < inf"
-                )
-            kt = self.stiffness_tangential
-            if kt is None:
-                object.__setattr__(self, "stiffness_tangential", 2.0 / 7.0 * float(kn))
-            elif not (math.isfinite(kt) and kt >= 0.0):
-                raise ValueError(
-                    f"stiffness_tangential k_t = {kt!r} N/m is invalid; allowed range: 0 <= k_t < inf"
-                )
+            field("stiffness_normal", "k_n", " N/m", lambda v: v > 0.0, "0 < k_n < inf")
+            if self.stiffness_tangential is None:
+                object.__setattr__(self, "stiffness_tangential", 2.0 / 7.0 * float(self.stiffness_normal))
+            field("stiffness_tangential", "k_t", " N/m", lambda v: v >= 0.0, "0 <= k_t < inf")
         else:
-            big_e = self.young_modulus
-            if big_e is None or not (math.isfinite(big_e) and big_e > 0.0):
-                raise ValueError(
-                    f"young_modulus E = {big_e!r} Pa is invalid for the Hertz law; "
-                    "allowed range: 0 < E < inf"
-                )
-            nu = self.poisson_ratio
-            if nu is None or not (math.isfinite(nu) and -1.0 < nu <= 0.5):
-                raise ValueError(
-                    f"poisson_ratio nu = {nu!r} is invalid for the Hertz law; "
-                    "allowed range: -1 < nu <= 0.5"
-                )
-        v = self.impact_velocity
-        if not (math.isfinite(v) and v > 0.0):
-            raise ValueError(f"impact_velocity = {v!r} m/s is invalid; allowed range: 0 < v < inf")
+            field("young_modulus", "E", " Pa", lambda v: v > 0.0, "0 < E < inf")
+            field("poisson_ratio", "nu", "", lambda v: -1.0 < v <= 0.5, "-1 < nu <= 0.5")
+        field("impact_velocity", "v_ref", " m/s", lambda v: v > 0.0, "0 < v < inf")
 
     # -- derived moduli --------------------------------------------------------------------------
     @property
@@ -169,6 +167,54 @@ class ContactModel:
         e_star = self.effective_young(wall)
         d_max = (15.0 * m_eff * v * v / (16.0 * e_star * math.sqrt(r_eff))) ** 0.4
         return HERTZ_CONTACT_TIME_FACTOR * d_max / v
+
+    def contact_modes(self, m_eff: float, r_eff: float | None = None,
+                      wall: bool = False) -> list[ContactMode]:
+        """The damped modes of one closed contact, as the explicit step sees them (dem/stability.py).
+
+        Normal: k = k_n (linear) or the tangent stiffness S_n = 2 E* √(R* δ_max) at the overlap
+        δ_max of an impact at v_ref (Hertz), mass m*. Tangential (only when μ_p > 0 and the tangential
+        stiffness is > 0): k_t or S_t, mass m_t = 2/7 m* (rotation included).
+
+        Args:
+            m_eff: effective mass m* [kg] (m_i m_j/(m_i + m_j), or m_i against a wall).
+            r_eff: effective radius R* [m] (Hertz only).
+            wall: Hertz only, the wall moduli.
+        """
+        alpha = self.damping_factor
+        alpha_t = alpha if self.tangential_damping else 0.0
+        m_t = TANGENTIAL_MASS_FACTOR * m_eff
+        where = "particle-wall" if wall else "particle-particle"
+        if self.law == "linear":
+            kn, kt = float(self.stiffness_normal), float(self.stiffness_tangential)
+            cn, ct = alpha * math.sqrt(m_eff * kn), alpha_t * math.sqrt(m_eff * kt)
+        else:
+            if r_eff is None:
+                raise ValueError("the Hertz contact modes need r_eff")
+            v = float(self.impact_velocity)
+            e_star = self.effective_young(wall)
+            d_max = (15.0 * m_eff * v * v / (16.0 * e_star * math.sqrt(r_eff))) ** 0.4
+            root = math.sqrt(r_eff * d_max)
+            kn = 2.0 * e_star * root
+            kt = 8.0 * self.effective_shear(wall) * root
+            s = math.sqrt(5.0 / 6.0)
+            cn, ct = s * alpha * math.sqrt(kn * m_eff), s * alpha_t * math.sqrt(kt * m_eff)
+        modes = [ContactMode(f"normal, {where}", kn, cn, m_eff, NORMAL_THETA)]
+        if float(self.friction) > 0.0 and kt > 0.0:
+            modes.append(ContactMode(f"tangential, {where}", kt, ct, m_t, TANGENTIAL_THETA))
+        return modes
+
+    def stable_time_step(self, m_eff: float, r_eff: float | None = None, wall: bool = False) -> float:
+        """Largest Δt [s] for which every mode of one closed contact is stable (dem/stability.py).
+
+        A necessary condition: a dense bed needs a shorter step (docs/dem.md, "Stability").
+
+        Args:
+            m_eff: effective mass m* [kg].
+            r_eff: effective radius R* [m] (Hertz only).
+            wall: Hertz only, the wall moduli.
+        """
+        return min(m.max_time_step() for m in self.contact_modes(m_eff, r_eff, wall))
 
     def kernel_parameters(self) -> np.ndarray:
         """Flat float64 array of the parameters read by the numba kernels (internal)."""

@@ -12,6 +12,18 @@ an implicit Euler step: unconditionally stable and monotone (L-stable) for any r
 
 Dashpots and tangential springs see the predicted full-step velocities
 v_{n+1}^* = v_{n+1/2} + (Δt/2) a_n, which makes velocity-dependent forces second order in Δt.
+
+Energy guard (docs/dem.md, "Stability"): contacts are passive (springs store, dashpots and friction
+dissipate), so the kinetic energy can never exceed what the run has been given,
+
+    E_k + E_rot ≤ E_ref + W,    W = Σ_steps Δt Σ_i [(m_i g + F_i^ext)·v_i + T_i^ext·ω_i] + t Σ_i β_i |u_i|²/4,
+
+with E_ref = E_k + E_rot + E_el at the reference state (construction or the last edit of the state), W
+the work of gravity and of the external forces along the discrete path (v at the half step, so that
+Δt v = Δx exactly) plus a bound on the work of the drag (β(u − v)·v ≤ β |u|²/4). The guard stops a
+run whose E_k + E_rot (full-step velocities) exceeds E_ref + W by more than E_ref + W⁺ (W⁺ the
+positive part of the work, summed step by step): an energy gain no integration error of a stable run
+comes near (a stable run's error is ≤ 10⁻³ of the energy, see docs/dem.md).
 """
 
 from __future__ import annotations
@@ -28,6 +40,16 @@ __all__ = ["compute_forces", "run_steps", "kinetic_energies", "elastic_energy"]
 STATUS_OK = 0
 STATUS_NONFINITE = 1
 STATUS_RUNAWAY = 2
+STATUS_ENERGY = 3
+
+# the guard array shared with the Simulation (float64):
+GUARD_E_REF = 0      # E_ref: E_k + E_rot + E_el at the reference state [J]
+GUARD_WORK = 1       # W: work of gravity, external forces and the drag bound since then [J]
+GUARD_WORK_POS = 2   # W⁺: positive part of the work, summed step by step [J]
+GUARD_DRAG_POWER = 3  # Σ β |u|²/4: bound on the power the drag can supply [W]
+GUARD_ON = 4         # 1.0: check, 0.0: off
+GUARD_LAST_E = 5     # E_k + E_rot at the last check [J]
+GUARD_SIZE = 6
 
 # a particle moving more than this fraction of its radius in one step is "running away"
 RUNAWAY_FRACTION = 0.2
@@ -289,9 +311,12 @@ def _kick(v0, v1, v2, a0, a1, a2, h, gam, u0, u1, u2):
 
 
 @numba.njit(**JIT)
-def _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag, xref, g, dt,
+def _kick_drift(x, v, w, vpr, wpr, f, tq, mass, inv_m, inv_i, fext, text, beta, udrag, xref, g, dt,
                 nkick, lower, upper, box_len, periodic, has_ext, has_drag, zero_f, jdrag):
-    """Apply nkick half kicks (1 or 2), then a drift; returns max |x − x_ref|² (minimum image).
+    """Apply nkick half kicks (1 or 2), then a drift.
+
+    Returns:
+        (max |x − x_ref|² (minimum image), power P = Σ (m g + F_ext)·v + T_ext·ω at the half step [W]).
 
     Also writes the predicted full-step velocities vpr = v_{n+1/2} + h a_n, wpr (one more half kick
     with the old acceleration) used by the dashpots and the tangential springs: this makes the
@@ -301,6 +326,11 @@ def _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag,
     h = 0.5 * dt
     any_per = periodic[0] or periodic[1] or periodic[2]
     maxd = 0.0
+    # momentum Σ m v (the power of gravity is g·Σ m v) and the power of the external loads
+    pm0 = 0.0
+    pm1 = 0.0
+    pm2 = 0.0
+    pext = 0.0
     for i in range(n):
         im = inv_m[i]
         ii = inv_i[i]
@@ -341,6 +371,10 @@ def _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag,
         v[i, 0] = v0
         v[i, 1] = v1
         v[i, 2] = v2
+        mi = mass[i]
+        pm0 += mi * v0
+        pm1 += mi * v1
+        pm2 += mi * v2
         p0, p1, p2 = _kick(v0, v1, v2, a0, a1, a2, h, gam, u0, u1, u2)
         vpr[i, 0] = p0
         vpr[i, 1] = p1
@@ -358,6 +392,9 @@ def _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag,
         wpr[i, 0] = q0 + h * al0
         wpr[i, 1] = q1 + h * al1
         wpr[i, 2] = q2 + h * al2
+        if has_ext:
+            pext += (fext[i, 0] * v0 + fext[i, 1] * v1 + fext[i, 2] * v2
+                     + text[i, 0] * q0 + text[i, 1] * q1 + text[i, 2] * q2)
         if zero_f:
             f[i, 0] = 0.0
             f[i, 1] = 0.0
@@ -410,17 +447,22 @@ def _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag,
         dd = e0 * e0 + e1 * e1 + e2 * e2
         if dd > maxd:
             maxd = dd
-    return maxd
+    return maxd, g[0] * pm0 + g[1] * pm1 + g[2] * pm2 + pext
 
 
 @numba.njit(**JIT)
 def _final_kick(v, w, f, tq, inv_m, inv_i, rad, fext, text, beta, udrag, g, dt,
                 has_ext, has_drag, jdrag):
-    """Second half kick (to full-step velocities); returns (status, particle) of the check."""
+    """Second half kick (to full-step velocities).
+
+    Returns:
+        (status, particle) of the run-away check, and E_k + E_rot at the full step [J].
+    """
     n = v.shape[0]
     h = 0.5 * dt
     bad = -1
     status = 0
+    ek = 0.0
     for i in range(n):
         im = inv_m[i]
         ii = inv_i[i]
@@ -456,27 +498,87 @@ def _final_kick(v, w, f, tq, inv_m, inv_i, rad, fext, text, beta, udrag, g, dt,
         v[i, 0] = v0
         v[i, 1] = v1
         v[i, 2] = v2
-        w[i, 0] += h * t0 * ii
-        w[i, 1] += h * t1 * ii
-        w[i, 2] += h * t2 * ii
+        q0 = w[i, 0] + h * t0 * ii
+        q1 = w[i, 1] + h * t1 * ii
+        q2 = w[i, 2] + h * t2 * ii
+        w[i, 0] = q0
+        w[i, 1] = q1
+        w[i, 2] = q2
         vv = v0 * v0 + v1 * v1 + v2 * v2
+        ek += (vv / im + (q0 * q0 + q1 * q1 + q2 * q2) / ii)
         lim = RUNAWAY_FRACTION * rad[i] / dt
         if not (vv <= lim * lim):
             if status == 0:
                 bad = i
                 status = STATUS_RUNAWAY if vv == vv and vv < np.inf else STATUS_NONFINITE
-    return status, bad
+    return status, bad, 0.5 * ek
 
 
 @numba.njit(**JIT)
-def _check_velocities(v, rad, dt):
+def _check_velocities(v, w, f, tq, rad, inv_m, inv_i, fext, text, beta, udrag, g, dt, has_ext, has_drag):
+    """Run-away check on the half-step velocities, and E_k + E_rot at the full step [J].
+
+    The full-step velocities are the half-step ones kicked with the forces just computed (what the
+    next step's first half kick makes of them), so that the energy matches the work of the loads up to
+    the same positions.
+    """
     n = v.shape[0]
+    h = 0.5 * dt
+    ek = 0.0
     for i in range(n):
         vv = v[i, 0] * v[i, 0] + v[i, 1] * v[i, 1] + v[i, 2] * v[i, 2]
         lim = RUNAWAY_FRACTION * rad[i] / dt
         if not (vv <= lim * lim):
-            return (STATUS_RUNAWAY if vv == vv and vv < np.inf else STATUS_NONFINITE), i
-    return 0, -1
+            return (STATUS_RUNAWAY if vv == vv and vv < np.inf else STATUS_NONFINITE), i, 0.0
+        im = inv_m[i]
+        ii = inv_i[i]
+        f0 = f[i, 0]
+        f1 = f[i, 1]
+        f2 = f[i, 2]
+        t0 = tq[i, 0]
+        t1 = tq[i, 1]
+        t2 = tq[i, 2]
+        gam = 0.0
+        u0 = 0.0
+        u1 = 0.0
+        u2 = 0.0
+        if has_ext:
+            f0 += fext[i, 0]
+            f1 += fext[i, 1]
+            f2 += fext[i, 2]
+            t0 += text[i, 0]
+            t1 += text[i, 1]
+            t2 += text[i, 2]
+        if has_drag:
+            gam = beta[i] * im
+            u0 = udrag[i, 0]
+            u1 = udrag[i, 1]
+            u2 = udrag[i, 2]
+        v0, v1, v2 = _kick(v[i, 0], v[i, 1], v[i, 2], f0 * im + g[0], f1 * im + g[1],
+                           f2 * im + g[2], h, gam, u0, u1, u2)
+        q0 = w[i, 0] + h * t0 * ii
+        q1 = w[i, 1] + h * t1 * ii
+        q2 = w[i, 2] + h * t2 * ii
+        ek += ((v0 * v0 + v1 * v1 + v2 * v2) / im + (q0 * q0 + q1 * q1 + q2 * q2) / ii)
+    return 0, -1, 0.5 * ek
+
+
+@numba.njit(inline="always")
+def _energy_exceeded(guard, ek):
+    """The guard's test: E_k + E_rot > (E_ref + W) + (E_ref + W⁺) (module docstring)."""
+    if guard[GUARD_ON] == 0.0:
+        return False
+    guard[GUARD_LAST_E] = ek
+    e_ref = guard[GUARD_E_REF]
+    return ek > (e_ref + guard[GUARD_WORK]) + (e_ref + guard[GUARD_WORK_POS])
+
+
+@numba.njit(inline="always")
+def _add_work(guard, power, dt):
+    dw = dt * (power + guard[GUARD_DRAG_POWER])
+    guard[GUARD_WORK] += dw
+    if dw > 0.0:
+        guard[GUARD_WORK_POS] += dw
 
 
 @numba.njit(**JIT)
@@ -490,13 +592,14 @@ def run_steps(
     wall_p, wall_n, wall_on,
     lower, upper, box_len, inv_h, ncell, periodic, skin, sort,
     has_ext, has_drag,
-    wf, wf_sum, info, jdrag,
+    wf, wf_sum, info, jdrag, guard,
 ):
     """Advance nsteps velocity-Verlet steps, rebuilding the lists when needed.
 
     On entry f, tq hold the contact forces at the current (x, v); on exit likewise.
     info (int64, 5): [status, bad particle slot, rebuilds done, contacts at the last step,
-    steps completed].
+    steps completed]. guard (float64, GUARD_SIZE): the energy guard (module docstring), its work
+    terms updated in place; checked every 64 steps and at the last step.
 
     Returns:
         (start, nbr, hist, wp_i, wp_w), possibly new arrays after rebuilds.
@@ -514,8 +617,10 @@ def run_steps(
         info[2] = 0
         info[4] = 0
         return start, nbr, hist, wp_i, wp_w
-    maxd = _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag, xref, g,
-                       dt, 1, lower, upper, box_len, periodic, has_ext, has_drag, True, jdrag)
+    maxd, power = _kick_drift(x, v, w, vpr, wpr, f, tq, mass, inv_m, inv_i, fext, text, beta, udrag,
+                              xref, g, dt, 1, lower, upper, box_len, periodic, has_ext, has_drag, True,
+                              jdrag)
+    _add_work(guard, power, dt)
     for s in range(nsteps):
         if maxd > half_skin2:
             start, nbr, hist, wp_i, wp_w, _ = rebuild(
@@ -536,7 +641,13 @@ def run_steps(
             wf_sum[q, 1] += wf[q, 1]
             wf_sum[q, 2] += wf[q, 2]
         if s < nsteps - 1:
-            status, bad = _check_velocities(v, rad, dt) if (s & 63) == 63 else (0, -1)
+            status = 0
+            bad = -1
+            if (s & 63) == 63:
+                status, bad, ek = _check_velocities(v, w, f, tq, rad, inv_m, inv_i, fext, text, beta,
+                                                    udrag, g, dt, has_ext, has_drag)
+                if status == 0 and _energy_exceeded(guard, ek):
+                    status = STATUS_ENERGY
             if status != 0:
                 info[0] = status
                 info[1] = bad
@@ -544,9 +655,10 @@ def run_steps(
                 info[3] = ncont
                 info[4] = s + 1
                 return start, nbr, hist, wp_i, wp_w
-            maxd = _kick_drift(x, v, w, vpr, wpr, f, tq, inv_m, inv_i, fext, text, beta, udrag,
-                               xref, g, dt, 2, lower, upper, box_len, periodic, has_ext, has_drag, True,
-                               jdrag)
+            maxd, power = _kick_drift(x, v, w, vpr, wpr, f, tq, mass, inv_m, inv_i, fext, text, beta,
+                                      udrag, xref, g, dt, 2, lower, upper, box_len, periodic, has_ext,
+                                      has_drag, True, jdrag)
+            _add_work(guard, power, dt)
             if not (maxd < np.inf):
                 info[0] = STATUS_NONFINITE
                 info[1] = 0
@@ -555,8 +667,10 @@ def run_steps(
                 info[4] = s + 1
                 return start, nbr, hist, wp_i, wp_w
         else:
-            status, bad = _final_kick(v, w, f, tq, inv_m, inv_i, rad, fext, text, beta, udrag,
-                                      g, dt, has_ext, has_drag, jdrag)
+            status, bad, ek = _final_kick(v, w, f, tq, inv_m, inv_i, rad, fext, text, beta, udrag,
+                                          g, dt, has_ext, has_drag, jdrag)
+            if status == 0 and _energy_exceeded(guard, ek):
+                status = STATUS_ENERGY
             info[0] = status
             info[1] = bad
     info[2] = nreb

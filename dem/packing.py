@@ -21,7 +21,10 @@ Protocol (docs/dem.md, "Columns, diagnostics, output"):
    it comes to rest) inside the closed column (back wall at x = 0, gate at x = L_i) until at rest: the
    column handed to the collapse is a rest state *of the law it is run with*, so nothing moves before the
    gate opens. A run friction μ_p below μ_prep compacts the column in this step, and the search of step 6
-   accounts for it.
+   accounts for it. The relaxation can lift a few surface grains above H_i (measured: up to 9·10⁻³ d, a
+   grain pushed up by a neighbour rolling under it, with 3·10⁻² d of lateral motion; the elastic release
+   of the overfill's weight lifts the bulk by only 1–5·10⁻⁴ d): those are cut as well and the column
+   relaxed again, until every top y_i + r_i is at most H_i.
 5. **Measure** φ_i in the region at least 2 d from the back wall, the gate, the floor and the surface
    (x ∈ [2d, L_i − 2d], y ∈ [2d, H_i − 2d], all z), with the exact volume of each sphere inside it, and the
    mean coordination number Z of the grains whose centre is in that region (particle–particle contacts
@@ -79,8 +82,12 @@ PHI_RANGE = (0.55, 0.62)
 
 _DEBUG = bool(os.environ.get("VANSFEM_PACKING_DEBUG"))
 
-PROTOCOL_VERSION = 1
-"""Bumped whenever the protocol changes what a given set of parameters produces (invalidates caches)."""
+PROTOCOL_VERSION = 2
+"""Bumped whenever the protocol changes what a given set of parameters produces (invalidates caches).
+2: the re-cut of step 4 (grains lifted above H_i by the relaxation are removed, then relaxed again)."""
+
+MAX_RECUTS = 5
+"""Re-cuts tried in step 4 before giving up (one is usually enough)."""
 
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(48)
 
@@ -518,6 +525,27 @@ def _deposit(spec: ColumnSpec, contact: Any, mu_prep: float, e_prep: float, n_gr
     scale = keep.size * m_mean * g * d
     _settle(sim, fixed, mobile, n_check, 0.0, options["rest_threshold"], scale,
             options["max_time"] * t_unit, progress, f"relaxation mu_p={relax.friction:.3g}")
+    # step 4b: the relaxation can lift a surface grain above H_i (a neighbour rolling under it once the
+    # grains above are gone and the springs restart from zero); cut those too and relax again, until
+    # every top is at most H_i (usually one more pass; the φ_i region is 2 d below the surface)
+    for _ in range(MAX_RECUTS):
+        s = sim.state
+        over = s.x[mobile, 1] + s.radius[mobile] > y_b + H_i
+        if not over.any():
+            break
+        xk = s.x[mobile[~over]].copy()
+        xk[:, 2] = np.mod(xk[:, 2], L_z)
+        state, floor, mobile = _with_floor(spec, xk, s.radius[mobile[~over]])
+        sim = Simulation(state, relax, domain, gravity=gvec, dt_safety=options["dt_safety"])
+        fixed = FixedGrains(sim, floor, gvec) if floor.size else None
+        _settle(sim, fixed, mobile, n_check, 0.0, options["rest_threshold"], scale,
+                options["max_time"] * t_unit, progress, f"re-cut relaxation mu_p={relax.friction:.3g}")
+    else:
+        s = sim.state
+        top = float((s.x[mobile, 1] + s.radius[mobile]).max() - y_b)
+        if top > H_i:
+            raise RuntimeError(f"after {MAX_RECUTS} re-cuts a grain top is still at {top / d:.6f} d above "
+                               f"the floor datum, above H_i = {H_i / d:.6f} d")
     s = sim.state
     xs = s.x.copy()
     xs[:, 2] = np.mod(xs[:, 2], L_z)

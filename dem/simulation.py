@@ -5,18 +5,37 @@ list rebuild for memory locality). The caller's :class:`~dem.state.ParticleState
 order: it is read at the start of every :meth:`Simulation.step` call (so edits to ``state.x``,
 ``state.v``, ``state.omega``, ``state.radius`` or ``state.density`` between calls take effect) and
 written back at its end. Per-particle inputs (external forces, drag) are given in the caller's order.
+
+A particle whose position was edited between calls is re-validated like an initial condition (inside
+the domain, overlaps at most 5 % of a diameter); the explicit step is checked against the stability
+bound of a damped contact (dem/stability.py); an energy guard stops runs that gain energy
+(dem/integrate.py); :meth:`Simulation.state_dict` / :meth:`Simulation.load_state_dict` are an exact
+restart (dem/restart.py).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import os
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numba
 import numpy as np
 
+from . import restart
 from .contact import ContactModel
 from .integrate import (
+    GUARD_DRAG_POWER,
+    GUARD_E_REF,
+    GUARD_LAST_E,
+    GUARD_ON,
+    GUARD_SIZE,
+    GUARD_WORK,
+    GUARD_WORK_POS,
+    STATUS_ENERGY,
     STATUS_NONFINITE,
     compute_forces,
     elastic_energy,
@@ -32,6 +51,8 @@ from .validation import (
     check_time_step,
     check_wall_overlaps,
     max_pair_overlap,
+    real_number,
+    step_count,
 )
 from .walls import AXIS_NAMES, Domain
 
@@ -39,7 +60,9 @@ __all__ = ["Simulation", "SimulationUnstable"]
 
 
 class SimulationUnstable(RuntimeError):
-    """The run went unstable (non-finite values, or a particle running away)."""
+    """The run went unstable (non-finite values, a particle running away, or an energy gain)."""
+
+_NO_MASK = np.zeros(0, dtype=np.bool_)
 
 
 @numba.njit(**JIT)
@@ -52,6 +75,21 @@ def _gather(src, ids, dst):
             val = src[o, c]
             if val != dst[k, c]:
                 changed = True
+                dst[k, c] = val
+    return changed
+
+
+@numba.njit(**JIT)
+def _gather_moved(src, ids, dst, moved):
+    # dst[k] = src[ids[k]]; moved[k] = True where dst changed; returns True when any did
+    changed = False
+    for k in range(ids.shape[0]):
+        o = ids[k]
+        for c in range(src.shape[1]):
+            val = src[o, c]
+            if val != dst[k, c]:
+                changed = True
+                moved[k] = True
                 dst[k, c] = val
     return changed
 
@@ -84,10 +122,13 @@ class Simulation:
         domain: box, periodic axes and walls (the walls are shared: toggling one here changes it
             there).
         gravity: gravitational acceleration g (3,) [m/s²].
-        dt: time step Δt [s]; default t_c / dt_safety. Refused above t_c/5.
+        dt: time step Δt [s] (any real number type); default t_c / dt_safety. Refused above t_c/5
+            and where a damped contact is unstable under the explicit step (dem/stability.py).
         dt_safety: t_c / Δt when dt is None (default 20, at least 5).
         skin: Verlet skin [m]; default 0.1 × the largest diameter.
         sort: sort the working copy by cell at each rebuild (locality; default True).
+        energy_guard: stop with SimulationUnstable when the kinetic energy exceeds what gravity, the
+            external forces and the drag can have supplied (dem/integrate.py; default True).
 
     Attributes:
         time: simulated time t [s].
@@ -107,6 +148,7 @@ class Simulation:
         dt_safety: float = 20.0,
         skin: float | None = None,
         sort: bool = True,
+        energy_guard: bool = True,
     ) -> None:
         if not isinstance(state, ParticleState):
             raise TypeError(f"state must be a ParticleState, got {type(state).__name__}")
@@ -122,13 +164,18 @@ class Simulation:
         if g.shape != (3,) or not np.all(np.isfinite(g)):
             raise ValueError(f"gravity = {gravity!r} is invalid; allowed: a finite 3-vector [m/s^2]")
         self.gravity = g.copy()
-        if not (math.isfinite(dt_safety) and dt_safety >= 5.0):
+        safety = real_number("dt_safety", dt_safety, "dt_safety >= 5")
+        if not (math.isfinite(safety) and safety >= 5.0):
             raise ValueError(f"dt_safety = {dt_safety!r} is invalid; allowed range: dt_safety >= 5 "
                              "(dt = t_c/dt_safety must not exceed t_c/5)")
-        self.dt_safety = float(dt_safety)
-        self._dt_user = dt
+        self.dt_safety = safety
+        self._dt_user = None if dt is None else real_number("dt [s]", dt, "0 < dt <= t_c/5")
+        for name, flag in (("sort", sort), ("energy_guard", energy_guard)):
+            if not isinstance(flag, bool | np.bool_):
+                raise TypeError(f"{name} = {flag!r} is invalid; allowed: True or False")
         self._sort = bool(sort)
-        self._skin_user = skin
+        self._energy_guard = bool(energy_guard)
+        self._skin_user = None if skin is None else real_number("skin [m]", skin, "0 < skin < inf")
         self.time = 0.0
         self.n_steps = 0
         self.n_rebuilds = 0
@@ -164,15 +211,14 @@ class Simulation:
             dt = t_c / self.dt_safety
         else:
             dt = self._dt_user
-        check_time_step(dt, t_c)
-        self._dt = float(dt)
+        self._dt = self._checked_time_step(dt, mass, radius, t_c)
 
         r_max = float(radius.max())
         if self._skin_user is None:
             skin = 0.2 * r_max
         else:
             skin = self._skin_user
-            if not (isinstance(skin, int | float) and math.isfinite(skin) and skin > 0.0):
+            if not (math.isfinite(skin) and skin > 0.0):
                 raise ValueError(f"skin = {skin!r} m is invalid; allowed range: 0 < skin < inf")
         self.skin = float(skin)
         cutoff = 2.0 * r_max + self.skin
@@ -223,17 +269,86 @@ class Simulation:
         self._wf_sum = np.zeros((self._n_walls, 3))
         self._wf_steps = 0
         self._info = np.zeros(5, dtype=np.int64)
+        self._moved = np.zeros(n, dtype=np.bool_)
+        self._recheck = np.zeros(n, dtype=np.bool_)   # caller order: edits still to validate
+        self._guard = np.zeros(GUARD_SIZE)
         self._rebuild()
+        self._check_pair_overlaps(_NO_MASK, "initial overlap")
+        self._forces(dt_hist=0.0)
+        self._set_drag_power()
+        self._rebaseline()
+        self._export()
+
+    def _check_pair_overlaps(self, mask: np.ndarray, what: str) -> None:
         ratio, i, j = max_pair_overlap(self._x, self._rad, self._start, self._nbr, self._box_len,
-                                       self._periodic)
+                                       self._periodic, mask)
         if ratio > MAX_INITIAL_OVERLAP:
             a, b = sorted((int(self._ids[i]), int(self._ids[j])))
             raise ValueError(
-                f"initial overlap of particles {a} and {b} is {ratio * 100:.3g} % of the smaller "
+                f"{what} of particles {a} and {b} is {ratio * 100:.3g} % of the smaller "
                 f"diameter; allowed range: <= {MAX_INITIAL_OVERLAP * 100:g} %"
             )
-        self._forces(dt_hist=0.0)
-        self._export()
+
+    def _checked_time_step(self, dt: Any, mass: np.ndarray, radius: np.ndarray, t_c: float) -> float:
+        """The time step as a float, after the t_c/5 rule and the stability bound of a damped contact."""
+        value = check_time_step(dt, t_c)
+        m_min, r_min = float(mass.min()), float(radius.min())
+        modes = self.contact.contact_modes(0.5 * m_min, 0.5 * r_min, wall=False)
+        if self._n_walls:
+            modes += self.contact.contact_modes(m_min, r_min, wall=True)
+        worst = min(modes, key=lambda m: m.max_time_step())
+        if worst.stable(value):
+            return value
+        dt_max = worst.max_time_step()
+        e = float(self.contact.restitution)
+        how = (f"dt <= {dt_max:.4g} s (dt_safety >= {t_c / dt_max:.4g})" if self._dt_user is None
+               else f"dt <= {dt_max:.4g} s")
+        e_min = self._min_stable_restitution(value, m_min, r_min)
+        alt = (f", or e >= {e_min:.3g} at this dt" if e_min is not None
+               else " (no restitution is stable at this dt)")
+        raise ValueError(
+            f"restitution e = {e:.6g} with dt = {value:.6g} s is outside the stable range of the explicit "
+            f"contact step: the {worst.name} mode (omega dt = {worst.omega * value:.4g}, damping ratio "
+            f"zeta = {worst.zeta:.4g}) is stable only for omega dt < {worst.omega * dt_max:.4g} (velocity "
+            f"Verlet with the dashpot on the predicted velocity, docs/dem.md 'Stability'); allowed: {how}"
+            f"{alt}. A dense bed needs about 2.7 times less than this bound"
+        )
+
+    def _min_stable_restitution(self, dt: float, m_min: float, r_min: float) -> float | None:
+        """Smallest e in (0, 1] for which every binary contact mode is stable at dt (bisection)."""
+
+        def stable(e: float) -> bool:
+            c = dataclasses.replace(self.contact, restitution=e)
+            modes = c.contact_modes(0.5 * m_min, 0.5 * r_min, wall=False)
+            if self._n_walls:
+                modes += c.contact_modes(m_min, r_min, wall=True)
+            return all(m.stable(dt) for m in modes)
+
+        if not stable(1.0):
+            return None
+        # bisection on log10 e (stability is monotone in e at fixed dt): unstable at 1e-300, stable at 1
+        llo, lhi = -300.0, 0.0
+        for _ in range(60):
+            mid = 0.5 * (llo + lhi)
+            if stable(10.0**mid):
+                lhi = mid
+            else:
+                llo = mid
+        return 10.0**lhi
+
+    def _set_drag_power(self) -> None:
+        # bound on the power the drag can supply: β (u − v)·v ≤ β |u|²/4 (dem/integrate.py)
+        u2 = np.einsum("ij,ij->i", self._udrag_user, self._udrag_user)
+        self._guard[GUARD_DRAG_POWER] = 0.25 * float(self._beta_user @ u2) if self._has_drag else 0.0
+
+    def _rebaseline(self) -> None:
+        """Energy reference E_ref = E_k + E_rot + E_el now, work reset (the guard, dem/integrate.py)."""
+        ek, er = kinetic_energies(self._v, self._w, self._mass, self._inv_i)
+        g = self._guard
+        g[GUARD_E_REF] = float(ek + er) + self.elastic_energy()
+        g[GUARD_WORK] = 0.0
+        g[GUARD_WORK_POS] = 0.0
+        g[GUARD_ON] = 1.0 if self._energy_guard else 0.0
 
     def _min_contact_time(self, mass: np.ndarray, radius: np.ndarray) -> float:
         c = self.contact
@@ -303,8 +418,8 @@ class Simulation:
             # radii or densities changed: rebuild everything (keeps time and external inputs)
             self._reset_with_user_inputs()
             return
-        changed = _gather(st.x, self._ids, self._x)
-        changed |= _gather(st.v, self._ids, self._v)
+        x_changed = _gather_moved(st.x, self._ids, self._x, self._moved)
+        changed = _gather(st.v, self._ids, self._v)
         changed |= _gather(st.omega, self._ids, self._w)
         walls_changed = self._walls_changed()
         if walls_changed:
@@ -312,11 +427,45 @@ class Simulation:
             for k, on in enumerate(self._wall_on):
                 if not on:
                     self._whist[:, k, :] = 0.0
-        if changed or walls_changed:
+        if x_changed or changed or walls_changed or self._recheck.any():
             if not np.all(np.isfinite(self._x)):
                 raise ValueError("state.x has non-finite entries; allowed: finite values")
+            if x_changed:
+                self._wrap_moved()
+                self._recheck[self._ids[self._moved]] = True
+                self._moved[:] = False
             self._rebuild()
+            if self._recheck.any():
+                self._check_edited()
             self._forces(dt_hist=0.0)
+            self._rebaseline()
+
+    def _wrap_moved(self) -> None:
+        """Wrap edited positions into [lower, upper) on the periodic axes (as at construction)."""
+        for a in range(3):
+            if not self._periodic[a]:
+                continue
+            col = self._x[:, a]
+            out = self._moved & ((col < self._lower[a]) | (col >= self._upper[a]))
+            if out.any():
+                lo, ln = self._lower[a], self._box_len[a]
+                w = lo + np.mod(col[out] - lo, ln)
+                col[out] = np.where(w >= self._upper[a], lo, w)
+
+    def _check_edited(self) -> None:
+        """Validate the particles whose position was edited like an initial condition (O(pairs)).
+
+        Until they pass, every later step() call checks them again (the edit stays pending).
+        """
+        mask = self._recheck[self._ids]
+        slots = np.flatnonzero(mask)
+        labels = self._ids[slots]
+        xs = self._x[slots]
+        check_in_domain(xs, self.domain, labels=labels)
+        check_wall_overlaps(xs, self._rad[slots], self.domain, labels=labels,
+                            what="overlap after an edit of state.x")
+        self._check_pair_overlaps(mask, "overlap after an edit of state.x")
+        self._recheck[:] = False
 
     def _reset_with_user_inputs(self) -> None:
         time, n_steps, n_reb = self.time, self.n_steps, self.n_rebuilds
@@ -343,22 +492,32 @@ class Simulation:
 
     @dt.setter
     def dt(self, value: float) -> None:
-        # a new step is validated like the first one (0 < Δt ≤ t_c/5)
-        check_time_step(value, self.contact_time_min)
-        self._dt = float(value)
+        # a new step is validated like the first one (0 < Δt ≤ t_c/5, stable damped contacts)
+        user = self._dt_user
+        self._dt_user = value
+        try:
+            self._dt = self._checked_time_step(value, self._mass, self._rad, self.contact_time_min)
+        except (TypeError, ValueError):
+            self._dt_user = user
+            raise
         self._dt_user = self._dt
 
     def step(self, n: int = 1) -> None:
         """Advance n time steps (one numba call).
 
+        Args:
+            n: number of steps, an integer ≥ 0 (int or numpy integer).
+
         Raises:
-            ValueError: n < 0.
-            SimulationUnstable: non-finite values, or a particle moving more than 0.2 r_i per step;
-                the state is written back first (time and n_steps count the steps done).
+            TypeError: n is not an integer (2.7, "10", True).
+            ValueError: n < 0; or state.x was edited so that a particle is outside the domain or
+                overlaps a particle or a wall by more than 5 % of a diameter (checked before any step;
+                the edit stays pending until it is fixed).
+            SimulationUnstable: non-finite values, a particle moving more than 0.2 r_i per step, or
+                a kinetic energy above what the loads can have supplied (the energy guard); the state
+                is written back first (time and n_steps count the steps done).
         """
-        n = int(n)
-        if n < 0:
-            raise ValueError(f"n = {n} steps is invalid; allowed range: n >= 0")
+        n = step_count(n)
         if n == 0:
             return
         self._import()
@@ -373,7 +532,7 @@ class Simulation:
             self._wall_p, self._wall_n, self._wall_on,
             self._lower, self._upper, self._box_len, g.inv_h, g.ncell, self._periodic,
             self.skin, self._sort, self._has_ext, self._has_drag,
-            self._wf, self._wf_sum, info, self._jdrag,
+            self._wf, self._wf_sum, info, self._jdrag, self._guard,
         )
         done = int(info[4])
         self.n_steps += done
@@ -388,6 +547,18 @@ class Simulation:
             speed = float(np.linalg.norm(vel))
             if info[0] == STATUS_NONFINITE:
                 msg = f"non-finite position or velocity (particle {pid}, v = {vel.tolist()})"
+            elif info[0] == STATUS_ENERGY:
+                gd = self._guard
+                fastest = int(np.argmax(np.einsum("ij,ij->i", self._v, self._v)))
+                msg = (f"energy gain: E_k + E_rot = {gd[GUARD_LAST_E]:.4g} J exceeds E_ref + W = "
+                       f"{gd[GUARD_E_REF] + gd[GUARD_WORK]:.4g} J (E_ref = {gd[GUARD_E_REF]:.4g} J, the "
+                       f"energy at the last reference state; W = {gd[GUARD_WORK]:.4g} J, the work of "
+                       "gravity, external forces and drag since) by more than E_ref + W+ = "
+                       f"{gd[GUARD_E_REF] + gd[GUARD_WORK_POS]:.4g} J; fastest particle "
+                       f"{int(self._ids[fastest])}, |v| = {float(np.linalg.norm(self._v[fastest])):.4g} m/s. "
+                       "Passive contacts cannot do this: the explicit step is unstable (a dense bed "
+                       "needs about 2.7 times less than the binary-contact bound, docs/dem.md "
+                       "'Stability')")
             else:
                 r = float(self._rad[slot])
                 msg = (f"particle {pid} runs away: |v| = {speed:.4g} m/s moves it "
@@ -442,6 +613,7 @@ class Simulation:
             self._udrag[:] = self._udrag_user[ids]
         self._has_ext = bool(np.any(self._fext_user) or np.any(self._text_user))
         self._has_drag = bool(np.any(self._beta_user))
+        self._set_drag_power()
 
     def drag_impulse(self) -> np.ndarray:
         """Drag impulse J_i = Σ_k h β_i (u_i − v_i^new) applied during the last :meth:`step` call [N s].
@@ -522,3 +694,52 @@ class Simulation:
     def neighbour_pairs(self) -> int:
         """Pairs in the current Verlet list."""
         return int(self._nbr.shape[0])
+
+    # ------------------------------------------------------------------ restart (dem/restart.py)
+    def state_dict(self) -> dict[str, np.ndarray | float | int | str]:
+        """The whole state of the run as a flat dict of arrays, floats, ints and strings (npz-storable).
+
+        Positions, velocities, spins, radii, densities (the caller's state as it is now, and the
+        cell-sorted working copy), the tangential springs with their pair keys, the neighbour and wall
+        lists with their reference positions and cell order, the forces of the last evaluation, the
+        walls and gate (as the domain holds them and as the simulation last saw them), the external
+        inputs, time, counters, Δt and the energy guard. :meth:`load_state_dict` of it continues the
+        run bit for bit.
+        """
+        return restart.simulation_state(self)
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore a :meth:`state_dict` exactly (the next steps are bit-identical to the original's).
+
+        This Simulation must have been built with an equal ContactModel, the same domain box and wall
+        names, and the same number of particles; its state arrays are overwritten in place, its walls
+        get the saved points, normals and active flags (the gate state), and time, counters, Δt,
+        gravity and the external inputs are those of the dict.
+
+        Raises:
+            ValueError: a dict of another format, contact law, domain or N (names what differs).
+        """
+        restart.restore_simulation(self, d)
+
+    @classmethod
+    def from_state_dict(cls, d: dict[str, Any]) -> Simulation:
+        """A new Simulation rebuilt from a :meth:`state_dict` alone (its own ContactModel, Domain, state)."""
+        return restart.new_from_state(cls, d)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write :meth:`state_dict` to ``path`` (``.npz``), atomically: a temporary file, then os.replace.
+
+        Returns:
+            The path written.
+        """
+        return restart.write_state(path, self.state_dict())
+
+    @classmethod
+    def load(cls, path: str | os.PathLike) -> Simulation:
+        """Rebuild a Simulation from a file written by :meth:`save` (exact restart).
+
+        Raises:
+            FileNotFoundError: no such file.
+            ValueError: the file is not a readable checkpoint (names the file).
+        """
+        return cls.from_state_dict(restart.read_state(path))

@@ -14,6 +14,17 @@ import numpy as np
 __all__ = ["ParticleState"]
 
 
+def _per_particle(name: str, a: np.ndarray | float, n: int) -> np.ndarray:
+    """A scalar or an (n,) array as a fresh (n,) float64 array, with a clear error on a wrong length."""
+    arr = np.asarray(a, dtype=np.float64)
+    if arr.ndim == 0:
+        return np.full(n, float(arr))
+    if arr.shape != (n,):
+        got = f"length {arr.shape[0]}" if arr.ndim == 1 else f"shape {arr.shape}"
+        raise ValueError(f"{name} has {got}; expected a scalar or length N = {n} (one per position in x)")
+    return np.ascontiguousarray(arr).copy()
+
+
 def _vec3(name: str, a: np.ndarray | None, n: int) -> np.ndarray:
     if a is None:
         return np.zeros((n, 3))
@@ -72,15 +83,16 @@ class ParticleState:
             omega: angular velocities, (N, 3) [rad/s]; zero by default.
 
         Raises:
-            ValueError: on a wrong shape, a non-finite value, a radius ≤ 0 or a density ≤ 0.
+            ValueError: on a wrong shape (a radius or density array whose length is not N), a non-finite
+                value, a radius ≤ 0 or a density ≤ 0.
         """
         x_arr = np.asarray(x, dtype=np.float64)
         if x_arr.ndim != 2 or x_arr.shape[1] != 3:
             raise ValueError(f"x must have shape (N, 3), got {x_arr.shape}")
         n = x_arr.shape[0]
         x_arr = _vec3("x", x_arr, n)
-        r = np.ascontiguousarray(np.broadcast_to(np.asarray(radius, dtype=np.float64), (n,))).copy()
-        rho = np.ascontiguousarray(np.broadcast_to(np.asarray(density, dtype=np.float64), (n,))).copy()
+        r = _per_particle("radius", radius, n)
+        rho = _per_particle("density", density, n)
         bad = np.flatnonzero(~(r > 0.0) | ~np.isfinite(r))
         if bad.size:
             i = int(bad[0])
@@ -127,7 +139,12 @@ class ParticleState:
         )
 
     def save(self, path: str | Path) -> Path:
-        """Write the state to an ``.npz`` file (exact round-trip with :meth:`load`).
+        """Write the state to an ``.npz`` file (exact round-trip of these five arrays with :meth:`load`).
+
+        This is **not** a restart of a simulation: a new :class:`~dem.simulation.Simulation` built on the
+        loaded state starts with no tangential springs and a fresh neighbour list, so a dense frictional
+        run diverges from the uninterrupted one (measured in docs/dem.md). Use
+        :meth:`dem.simulation.Simulation.save` / :meth:`~dem.simulation.Simulation.load` to restart.
 
         Args:
             path: file name; ``.npz`` is appended by numpy when missing.

@@ -161,3 +161,88 @@ def test_time_step_setter_validated():
     with pytest.raises(ValueError, match=r"dt = .* exceeds .* allowed range: 0 < dt <= t_c/5"):
         sim.dt = t_c / 4
     assert sim.dt == t_c / 10
+
+
+# ---- API hygiene (issue 10 §6): each weak spot it lists, refused or accepted as it should be
+
+def test_radius_array_of_the_wrong_length():
+    x = np.array([[2e-3 * k, 5e-3, 5e-3] for k in range(1, 5)])
+    with pytest.raises(ValueError, match=r"radius has length 3; expected a scalar or length N = 4"):
+        ParticleState.from_arrays(x, np.full(3, R), 2500.0)
+    with pytest.raises(ValueError, match=r"density has length 5; expected a scalar or length N = 4"):
+        ParticleState.from_arrays(x, R, np.full(5, 2500.0))
+    # a state built by hand reaches the Simulation: the same message, before any work
+    st = ParticleState(x.copy(), np.zeros_like(x), np.zeros_like(x), np.full(3, R), np.full(4, 2500.0))
+    cm = ContactModel(restitution=0.5, friction=0.5, stiffness_normal=1e4)
+    with pytest.raises(ValueError, match=r"state.radius has length 3; expected length N = 4"):
+        Simulation(st, cm, Domain.box([0, 0, 0], [10e-3, 10e-3, 10e-3]))
+
+
+def test_any_real_number_type_is_accepted_bool_and_str_are_not():
+    st, cm, dom, kw = _ok()
+    sim = Simulation(st.copy(), cm, dom, dt=np.float32(1e-6), dt_safety=np.int64(20))
+    assert sim.dt == float(np.float32(1e-6))
+    sim.dt = np.float64(2e-6)
+    assert ContactModel(restitution=np.float32(0.5), friction=np.int32(0),
+                        stiffness_normal=np.float16(1e4)).restitution == 0.5
+    with pytest.raises(TypeError, match=r"dt \[s\] = '1e-6' \(str\) is not a real number; allowed: a real "
+                                        r"number with 0 < dt <= t_c/5"):
+        Simulation(st.copy(), cm, dom, dt="1e-6")
+    with pytest.raises(TypeError, match=r"dt \[s\] = True \(bool\) is not a real number"):
+        sim.dt = True
+    with pytest.raises(TypeError, match=r"restitution e = True \(bool\) is not a real number"):
+        ContactModel(restitution=True, friction=0.5, stiffness_normal=1e4)
+    with pytest.raises(TypeError, match=r"stiffness_normal k_n \[N/m\] = '1e4' \(str\) is not a real number"):
+        ContactModel(restitution=0.5, friction=0.5, stiffness_normal="1e4")
+    with pytest.raises(TypeError, match=r"dt_safety = '20' \(str\) is not a real number"):
+        Simulation(st.copy(), cm, dom, dt_safety="20")
+
+
+def test_step_count_must_be_an_integer():
+    st, cm, dom, kw = _ok()
+    sim = Simulation(st, cm, dom)
+    for bad in (2.7, "10", True, 3.0, None):
+        with pytest.raises(TypeError, match=r"n = .* is not a number of steps; allowed: an integer n >= 0"):
+            sim.step(bad)
+    assert sim.n_steps == 0
+    with pytest.raises(ValueError, match=r"n = -1 steps is invalid; allowed range: n >= 0"):
+        sim.step(-1)
+    sim.step(np.int64(3))
+    sim.step(np.uint8(2))
+    assert sim.n_steps == 5
+
+
+def test_an_edit_of_the_positions_is_checked_like_an_initial_state():
+    d = 2 * R
+    st, cm, dom, kw = _ok()
+    sim = Simulation(st, cm, dom, gravity=(0, 0, 0))
+    sim.step(10)
+    # issue 10: a 95 % overlap made by editing state.x after construction was not rechecked
+    st.x[1] = st.x[0] + (0.05 * d, 0.0, 0.0)
+    with pytest.raises(ValueError, match=r"overlap after an edit of state.x of particles 0 and 1 is 95 % of "
+                                         r"the smaller diameter; allowed range: <= 5 %"):
+        sim.step(10)
+    assert sim.n_steps == 10
+    with pytest.raises(ValueError, match=r"95 %"):   # still pending until fixed
+        sim.step(10)
+    st.x[1] = st.x[0] + (0.97 * d, 0.0, 0.0)         # 3 %: allowed, as at construction
+    sim.step(10)
+    assert sim.n_steps == 20
+    st.x[0, 1] = 12e-3
+    with pytest.raises(ValueError, match=r"particle 0 is outside the domain: x\[0, 1\] \(y\) = 0.012 m"):
+        sim.step(1)
+    st.x[0, 1] = 0.88 * R                             # 6 % of the diameter into the floor: refused
+    with pytest.raises(ValueError, match=r"overlap after an edit of state.x of particle 0 with wall 'y-' "
+                                         r"is 6 % of its diameter"):
+        sim.step(1)
+    st.x[0, 1] = 5e-3
+    sim.step(1)
+
+
+def test_an_edit_across_a_periodic_boundary_is_wrapped():
+    dom = Domain.box([0, 0, 0], [10e-3, 10e-3, 10e-3], periodic=(True, False, False))
+    st, cm, _, kw = _ok(domain=dom)
+    sim = Simulation(st, cm, dom, gravity=(0, 0, 0))
+    st.x[0, 0] = 12e-3    # 2 mm past the upper end: the same point as x = 2 mm
+    sim.step(1)
+    assert st.x[0, 0] == pytest.approx(2e-3, abs=1e-15)

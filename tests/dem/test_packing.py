@@ -44,7 +44,10 @@ def test_column_reaches_the_target_solid_fraction(columns, phi):
     x, r = col.state.x, col.state.radius
     # (soft walls: the grains pressed against them overlap them by a small fraction of d)
     assert np.all(x[:, 0] - r >= -2e-3 * D) and np.all(x[:, 0] + r <= spec.L_i + 2e-3 * D)
-    assert np.all(x[:, 1] + r <= spec.floor_height + spec.height + 1e-3 * D)
+    # exact, by the protocol's re-cut (dem/packing.py step 4): the relaxation after the cut lifted a
+    # surface grain 9e-3 d (a neighbour rolling under it), far more than the elastic release of the
+    # overfill (1-5e-4 d); such grains are cut too and the column relaxed again, so no allowance
+    assert np.all(x[:, 1] + r <= spec.floor_height + spec.height)
     # a mechanically stable frictional packing has 4 < Z < 6 (isostatic limits, e.g. Silbert,
     # Soft Matter 6, 2918 (2010)); looser packings have fewer contacts
     assert 4.0 < col.coordination < 6.0
