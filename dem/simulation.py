@@ -50,6 +50,7 @@ from .validation import (
     check_state_arrays,
     check_time_step,
     check_wall_overlaps,
+    edited_particles_ok,
     max_pair_overlap,
     real_number,
     step_count,
@@ -459,11 +460,13 @@ class Simulation:
         """
         mask = self._recheck[self._ids]
         slots = np.flatnonzero(mask)
-        labels = self._ids[slots]
-        xs = self._x[slots]
-        check_in_domain(xs, self.domain, labels=labels)
-        check_wall_overlaps(xs, self._rad[slots], self.domain, labels=labels,
-                            what="overlap after an edit of state.x")
+        if not edited_particles_ok(self._x, self._rad, slots, self._lower, self._upper, self._periodic,
+                                   self._wall_p, self._wall_n, self._wall_on, MAX_INITIAL_OVERLAP):
+            labels = self._ids[slots]
+            xs = self._x[slots]
+            check_in_domain(xs, self.domain, labels=labels)
+            check_wall_overlaps(xs, self._rad[slots], self.domain, labels=labels,
+                                what="overlap after an edit of state.x")
         self._check_pair_overlaps(mask, "overlap after an edit of state.x")
         self._recheck[:] = False
 

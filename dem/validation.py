@@ -23,6 +23,7 @@ __all__ = [
     "check_in_domain",
     "check_wall_overlaps",
     "max_pair_overlap",
+    "edited_particles_ok",
     "check_time_step",
 ]
 
@@ -192,6 +193,29 @@ def max_pair_overlap(x, rad, start, nbr, box_len, periodic, mask):
                     bi = i
                     bj = j
     return best, bi, bj
+
+
+@numba.njit(**JIT)
+def edited_particles_ok(x, rad, slots, lower, upper, periodic, wall_p, wall_n, wall_on, max_overlap):
+    """Whether the particles in ``slots`` are inside the box, in front of every active wall, overlapping none.
+
+    The fast path of the re-check after an edit of state.x: non-periodic axes within [lower, upper],
+    signed distance to every active wall ≥ 0 and wall overlap ≤ ``max_overlap`` of the diameter. The
+    messages come from :func:`check_in_domain` and :func:`check_wall_overlaps` when this is False.
+    """
+    for q in range(slots.shape[0]):
+        i = slots[q]
+        for a in range(3):
+            if not periodic[a] and (x[i, a] < lower[a] or x[i, a] > upper[a]):
+                return False
+        for w in range(wall_p.shape[0]):
+            if not wall_on[w]:
+                continue
+            dist = ((x[i, 0] - wall_p[w, 0]) * wall_n[w, 0] + (x[i, 1] - wall_p[w, 1]) * wall_n[w, 1]
+                    + (x[i, 2] - wall_p[w, 2]) * wall_n[w, 2])
+            if dist < 0.0 or (rad[i] - dist) / (2.0 * rad[i]) > max_overlap:
+                return False
+    return True
 
 
 def check_time_step(dt: object, t_c: float) -> float:
