@@ -312,7 +312,7 @@ class Simulation:
             f"contact step: the {worst.name} mode (omega dt = {worst.omega * value:.4g}, damping ratio "
             f"zeta = {worst.zeta:.4g}) is stable only for omega dt < {worst.omega * dt_max:.4g} (velocity "
             f"Verlet with the dashpot on the predicted velocity, docs/dem.md 'Stability'); allowed: {how}"
-            f"{alt}. A dense bed needs about 2.7 times less than this bound"
+            f"{alt}. A dense bed needs a time step about 2.6 times shorter still (measured, docs/dem.md)"
         )
 
     def _min_stable_restitution(self, dt: float, m_min: float, r_min: float) -> float | None:
@@ -560,8 +560,8 @@ class Simulation:
                        f"{gd[GUARD_E_REF] + gd[GUARD_WORK_POS]:.4g} J; fastest particle "
                        f"{int(self._ids[fastest])}, |v| = {float(np.linalg.norm(self._v[fastest])):.4g} m/s. "
                        "Passive contacts cannot do this: the explicit step is unstable (a dense bed "
-                       "needs about 2.7 times less than the binary-contact bound, docs/dem.md "
-                       "'Stability')")
+                       "needs a time step about 2.6 times shorter than the bound of one contact, "
+                       "ContactModel.stable_time_step; docs/dem.md 'Stability')")
             else:
                 r = float(self._rad[slot])
                 msg = (f"particle {pid} runs away: |v| = {speed:.4g} m/s moves it "

@@ -30,7 +30,7 @@ The tangential mode is damped harder, ζ_t = √(7/2) α_e/2 (its effective mass
 rotation of two solid spheres is included, 1/m_t = 1/m* + Σ r²/I = 7/(2 m*)).
 
 These are conditions for one contact. A dense bed has stiffer collective modes: a settled random
-bed needed a time step 2.4–2.7 times shorter than this bound (measured, docs/dem.md).
+bed needed a time step 2.4–2.6 times shorter than this bound (measured, docs/dem.md).
 """
 
 from __future__ import annotations

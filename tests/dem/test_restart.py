@@ -100,6 +100,16 @@ def test_load_state_dict_into_a_new_simulation_of_the_same_scene(uninterrupted, 
     assert_same_run(uninterrupted, fresh)
 
 
+def test_a_different_call_boundary_is_not_the_same_run(uninterrupted):
+    # bit-identity needs the same step() call boundaries as the uninterrupted run: a call boundary moves
+    # the last bit (the half kicks either side of it are compiled in two kernels), which the collapse
+    # amplifies. A driver checkpoints at a call boundary both runs share (e.g. a fluid step).
+    sim = run(scene(), 0, PENDING_GATE)
+    for n in (1, N_HALF - 1):
+        sim.step(n)
+    assert np.abs(sim.state.x - uninterrupted.state.x).max() > 1e-6 * D
+
+
 def test_particle_state_save_load_is_not_an_exact_restart(uninterrupted, tmp_path):
     # positions, velocities and spins alone: the tangential springs and the neighbour order are lost
     sim = run(scene(), 0, MID_COLLAPSE)

@@ -7,7 +7,7 @@
   side of the bound: the perturbation decays or grows by e^±20).
 - Issue 10 §3: with e = 1e-6 at the default dt_safety a settled bed gained 10^12 in kinetic energy,
   silently. That pair is now refused up front; a pair the binary bound admits but the bed does not
-  (the bed's collective modes are ≈ 2.7 times stiffer, measured) stops with SimulationUnstable.
+  (it needs a time step ≈ 2.6 times shorter, measured) stops with SimulationUnstable.
 """
 
 import math
@@ -62,7 +62,8 @@ def test_classical_limits():
 def test_linear_law_bound_in_units_of_the_contact_time():
     # t_c/Δt needed by the binary contact (docs/dem.md table): the tangential mode (ζ_t = √3.5 α/2) binds
     m = RHO * math.pi / 6 * D**3
-    for e, normal, tangential in ((0.9, 1.68, 2.43), (0.3, 3.27, 5.53), (0.01, 9.99, 18.09),
+    for e, normal, tangential in ((1.0, 1.57, 2.22), (0.9, 1.68, 2.43), (0.5, 2.44, 3.92), (0.3, 3.27, 5.53),
+                                  (0.1, 5.32, 9.42), (0.01, 9.99, 18.09), (1e-3, 14.79, 26.92),
                                   (1e-6, 29.34, 53.57)):
         c = ContactModel(restitution=e, friction=0.5, stiffness_normal=1e3)
         t_c = c.contact_time(m / 2, D / 4)
@@ -74,6 +75,20 @@ def test_linear_law_bound_in_units_of_the_contact_time():
         assert t_mode.zeta == pytest.approx(math.sqrt(3.5) * alpha / 2, rel=1e-12)
     # frictionless: no tangential mode
     assert len(ContactModel(restitution=0.5, friction=0.0, stiffness_normal=1e3).contact_modes(m, D)) == 1
+
+
+def test_hertz_law_bound():
+    # linearised at the overlap δ_max of an impact at v_ref: ω_n t_c = 2.943 √(15/8) = 4.03 for any
+    # material (S_n = 2 E* √(R* δ_max) and δ_max^{5/2} = 15 m* v²/(16 E* √R*))
+    m = RHO * math.pi / 6 * D**3
+    for e, needed in ((0.9, 5.25), (1e-6, 23.77)):
+        c = ContactModel(law="hertz", restitution=e, friction=0.5, young_modulus=1e8, poisson_ratio=0.3)
+        t_c = c.contact_time(m / 2, D / 4)
+        normal, tangential = c.contact_modes(m / 2, D / 4)
+        assert normal.omega * t_c == pytest.approx(2.0 * 1.4716 * math.sqrt(15 / 8), rel=1e-4)
+        # tangential: S_t/S_n = 2(1 − ν)/(2 − ν), mass 2/7 m*
+        assert (tangential.omega / normal.omega) ** 2 == pytest.approx(3.5 * 1.4 / 1.7, rel=1e-12)
+        assert t_c / c.stable_time_step(m / 2, D / 4) == pytest.approx(needed, abs=0.01)
 
 
 def resting_grain(e, mu, v0):
@@ -181,8 +196,8 @@ def test_issue_case_is_refused_up_front(settled_bed):
 
 @pytest.mark.parametrize("e, dt_safety", [(0.02, 20.0), (1e-6, 60.0)])
 def test_energy_guard_stops_a_bed_the_binary_bound_admits(settled_bed, e, dt_safety):
-    # the binary contact is stable here, the bed (2.7 times stiffer collective modes) is not; without
-    # the guard grains flew to 12-23 mm above a 6.5 mm bed (measured)
+    # the binary contact is stable here, the bed (needs a 2.6 times shorter step) is not; without
+    # the guard grains fly to the lid, 23.1 mm above the floor of a 6.5 mm bed (slow test below)
     sim = bed(settled_bed, e, dt_safety=dt_safety)
     top0 = (sim.state.x[:, 1] + sim.state.radius).max()
     with pytest.raises(SimulationUnstable, match=r"energy gain: E_k \+ E_rot = .* J exceeds E_ref \+ W"):
@@ -198,7 +213,9 @@ def test_energy_guard_is_quiet_on_a_bed_at_rest(settled_bed, e):
     top0 = (sim.state.x[:, 1] + sim.state.radius).max()
     for _ in range(4):
         sim.step(5000)
-    assert abs((sim.state.x[:, 1] + sim.state.radius).max() - top0) < 1e-2 * D
+    # restarted with zero tangential springs the surface re-settles by up to ~1e-2 d (measured 1.4e-2 d);
+    # the unstable beds of the test above throw grains by more than 5 d
+    assert abs((sim.state.x[:, 1] + sim.state.radius).max() - top0) < 5e-2 * D
     assert sim.kinetic_energy() < 1e-6 * float(sim.state.mass.sum()) * G * D
 
 
@@ -214,3 +231,67 @@ def test_energy_guard_is_quiet_on_a_collapse(settled_bed):
     # it collapsed (spheres without rolling resistance keep rolling on a flat floor, so no rest)
     assert (st.x[:, 0] + st.radius).max() > 4.5 * D
     assert sim.kinetic_energy() > 1e-3 * float(st.mass.sum()) * G * D
+
+
+def bed_is_stable(settled_bed, e, dt):
+    """20,000 steps at dt: no SimulationUnstable, back at rest and the surface where it was."""
+    sim = bed(settled_bed, e, dt=dt)
+    top0 = (sim.state.x[:, 1] + sim.state.radius).max()
+    try:
+        sim.step(20_000)
+    except SimulationUnstable:
+        return False
+    weight = float(sim.state.mass.sum()) * G * D
+    top = (sim.state.x[:, 1] + sim.state.radius).max()
+    return sim.kinetic_energy() + sim.rotational_energy() < 1e-5 * weight and abs(top - top0) < 5e-2 * D
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e", [0.3, 0.1, 0.01, 1e-6])
+def test_a_settled_bed_needs_a_shorter_step_than_one_contact(settled_bed, e):
+    # the factor k such that the bed is stable for dt < dt_binary / k (bisection), printed for docs/dem.md
+    sim = bed(settled_bed, 0.9)
+    m = float(sim.state.mass.min())
+    dt_binary = bed_contact(e).stable_time_step(0.5 * m)
+    assert not bed_is_stable(settled_bed, e, dt_binary / 1.05)
+    lo, hi = 1.05, 3.0
+    assert bed_is_stable(settled_bed, e, dt_binary / hi)
+    for _ in range(7):
+        mid = math.sqrt(lo * hi)
+        if bed_is_stable(settled_bed, e, dt_binary / mid):
+            hi = mid
+        else:
+            lo = mid
+    t_c = bed_contact(e).contact_time(0.5 * m, D / 4)
+    print(f"\ne = {e:g}: binary bound t_c/dt = {t_c / dt_binary:.2f}; the bed is stable for "
+          f"dt < dt_binary/k, "
+          f"k in [{lo:.2f}, {hi:.2f}] (t_c/dt >= {t_c / dt_binary * hi:.1f})")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e, dt_safety", [(0.02, 20.0), (1e-6, 80.0)])
+def test_without_the_guard_the_bed_is_thrown_apart(settled_bed, e, dt_safety):
+    # what the guard prevents (issue 10 §3: grains thrown from a 5 mm bed to 17 mm), printed for docs/dem.md
+    sim = bed(settled_bed, e, dt_safety=dt_safety, energy_guard=False)
+    top0 = (sim.state.x[:, 1] + sim.state.radius).max()
+    top = top0
+    for _ in range(20):
+        sim.step(1000)
+        top = max(top, (sim.state.x[:, 1] + sim.state.radius).max())
+    print(f"\ne = {e:g}, dt_safety = {dt_safety:g}, no guard: bed top {top0 * 1e3:.2f} mm, highest grain top "
+          f"{top * 1e3:.1f} mm")
+    assert top > top0 + 3 * D
+    with pytest.raises(SimulationUnstable, match="energy gain"):
+        bed(settled_bed, e, dt_safety=dt_safety).step(20_000)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("e, dt_safety", [(0.1, 20.0), (0.05, 20.0), (1e-6, 110.0)])
+def test_a_mild_instability_inside_the_bed_bound_is_not_caught(settled_bed, e, dt_safety):
+    # a known gap, printed for docs/dem.md: the jitter compacts the bed and pays its own energy
+    sim = bed(settled_bed, e, dt_safety=dt_safety)
+    top0 = (sim.state.x[:, 1] + sim.state.radius).max()
+    sim.step(20_000)
+    drop = top0 - (sim.state.x[:, 1] + sim.state.radius).max()
+    print(f"\ne = {e:g}, dt_safety = {dt_safety:g}: not flagged, the bed top dropped by {drop / D:.2f} d")
+    assert drop > 0.1 * D
