@@ -110,3 +110,37 @@ def test_bad_inputs_are_rejected_before_any_work():
         prepare_column(small(0.58, False), contact(), options={"mu_prepp": 1.0})
     with pytest.raises(ValueError, match=r"options\['e_prep'\] = 0.0 is out of range"):
         prepare_column(small(0.58, False), contact(), options={"e_prep": 0.0})
+
+
+@pytest.mark.slow
+def test_why_the_relaxation_lifts_surface_grains(monkeypatch):
+    # docs/dem.md "Tops at most H_i, exactly": the first relaxation after the cut (what protocol v1
+    # returned) against the deposited bed it came from; prints the numbers the docs quote
+    import dem.packing as packing
+
+    records = []
+    settle = packing._settle
+
+    def recording(sim, *args, **kwargs):
+        settle(sim, *args, **kwargs)
+        records.append((sim.state.x.copy(), sim.state.radius.copy(), sim.state.density.copy()))
+
+    monkeypatch.setattr(packing, "_settle", recording)
+    spec = small(0.58, True)
+    col = prepare_column(spec, contact(), cache=False)
+    assert len(records) >= 3     # deposition, relaxation, at least one re-cut relaxation
+    (xd, rd, rhod), (xr, rr, _) = records[0], records[1]
+    nf = int(np.sum(rhod > 1e3 * spec.density))         # the rough floor comes first
+    top_h = spec.floor_height + spec.height
+    keep = nf + np.flatnonzero(xd[nf:, 1] + rd[nf:] <= top_h)   # the cut of step 3
+    x0, x1 = xd[keep], xr[nf:]
+    rise, excess = x1[:, 1] - x0[:, 1], (x1[:, 1] + rr[nf:]).max() - top_h
+    worst = int(np.argmax(x1[:, 1] + rr[nf:]))
+    layer = np.floor((x0[:, 1] - spec.floor_height) / D)
+    bins = [rise[layer == k].mean() / D for k in range(5)]
+    print(f"\nfirst relaxation: highest top {excess / D:+.2e} d above H_i (the v1 result); that grain rose "
+          f"{rise[worst] / D:.2e} d and moved {np.hypot(*(x1[worst, [0, 2]] - x0[worst, [0, 2]])) / D:.2e} d "
+          f"sideways; largest rise {rise.max() / D:.2e} d; mean rise per d-layer of the lower 5 d: "
+          + ", ".join(f"{b:.1e}" for b in bins) + f"; after the re-cut: highest top "
+          f"{((col.state.x[:, 1] + col.state.radius).max() - top_h) / D:+.2e} d, phi_i {col.phi:.5f}")
+    assert excess > 0.0 and np.all(col.state.x[:, 1] + col.state.radius <= top_h)
