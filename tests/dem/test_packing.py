@@ -142,5 +142,6 @@ def test_why_the_relaxation_lifts_surface_grains(monkeypatch):
           f"{rise[worst] / D:.2e} d and moved {np.hypot(*(x1[worst, [0, 2]] - x0[worst, [0, 2]])) / D:.2e} d "
           f"sideways; largest rise {rise.max() / D:.2e} d; mean rise per d-layer of the lower 5 d: "
           + ", ".join(f"{b:.1e}" for b in bins) + f"; after the re-cut: highest top "
-          f"{((col.state.x[:, 1] + col.state.radius).max() - top_h) / D:+.2e} d, phi_i {col.phi:.5f}")
+          f"{((col.state.x[:, 1] + col.state.radius).max() - top_h) / D:+.2e} d, phi_i "
+          f"{solid_fraction(x1, rr[nf:], spec.measurement_box(), spec.L_z):.5f} -> {col.phi:.5f}")
     assert excess > 0.0 and np.all(col.state.x[:, 1] + col.state.radius <= top_h)
