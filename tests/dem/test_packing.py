@@ -44,7 +44,10 @@ def test_column_reaches_the_target_solid_fraction(columns, phi):
     x, r = col.state.x, col.state.radius
     # (soft walls: the grains pressed against them overlap them by a small fraction of d)
     assert np.all(x[:, 0] - r >= -2e-3 * D) and np.all(x[:, 0] + r <= spec.L_i + 2e-3 * D)
-    assert np.all(x[:, 1] + r <= spec.floor_height + spec.height + 1e-3 * D)
+    # exact, by the protocol's re-cut (dem/packing.py step 4): the relaxation after the cut lifted a
+    # surface grain 9e-3 d (a neighbour rolling under it), far more than the elastic release of the
+    # overfill (1-5e-4 d); such grains are cut too and the column relaxed again, so no allowance
+    assert np.all(x[:, 1] + r <= spec.floor_height + spec.height)
     # a mechanically stable frictional packing has 4 < Z < 6 (isostatic limits, e.g. Silbert,
     # Soft Matter 6, 2918 (2010)); looser packings have fewer contacts
     assert 4.0 < col.coordination < 6.0
@@ -107,3 +110,38 @@ def test_bad_inputs_are_rejected_before_any_work():
         prepare_column(small(0.58, False), contact(), options={"mu_prepp": 1.0})
     with pytest.raises(ValueError, match=r"options\['e_prep'\] = 0.0 is out of range"):
         prepare_column(small(0.58, False), contact(), options={"e_prep": 0.0})
+
+
+@pytest.mark.slow
+def test_why_the_relaxation_lifts_surface_grains(monkeypatch):
+    # docs/dem.md "Tops at most H_i, exactly": the first relaxation after the cut (what protocol v1
+    # returned) against the deposited bed it came from; prints the numbers the docs quote
+    import dem.packing as packing
+
+    records = []
+    settle = packing._settle
+
+    def recording(sim, *args, **kwargs):
+        settle(sim, *args, **kwargs)
+        records.append((sim.state.x.copy(), sim.state.radius.copy(), sim.state.density.copy()))
+
+    monkeypatch.setattr(packing, "_settle", recording)
+    spec = small(0.58, True)
+    col = prepare_column(spec, contact(), cache=False)
+    assert len(records) >= 3     # deposition, relaxation, at least one re-cut relaxation
+    (xd, rd, rhod), (xr, rr, _) = records[0], records[1]
+    nf = int(np.sum(rhod > 1e3 * spec.density))         # the rough floor comes first
+    top_h = spec.floor_height + spec.height
+    keep = nf + np.flatnonzero(xd[nf:, 1] + rd[nf:] <= top_h)   # the cut of step 3
+    x0, x1 = xd[keep], xr[nf:]
+    rise, excess = x1[:, 1] - x0[:, 1], (x1[:, 1] + rr[nf:]).max() - top_h
+    worst = int(np.argmax(x1[:, 1] + rr[nf:]))
+    layer = np.floor((x0[:, 1] - spec.floor_height) / D)
+    bins = [rise[layer == k].mean() / D for k in range(5)]
+    print(f"\nfirst relaxation: highest top {excess / D:+.2e} d above H_i (the v1 result); that grain rose "
+          f"{rise[worst] / D:.2e} d and moved {np.hypot(*(x1[worst, [0, 2]] - x0[worst, [0, 2]])) / D:.2e} d "
+          f"sideways; largest rise {rise.max() / D:.2e} d; mean rise per d-layer of the lower 5 d: "
+          + ", ".join(f"{b:.1e}" for b in bins) + f"; after the re-cut: highest top "
+          f"{((col.state.x[:, 1] + col.state.radius).max() - top_h) / D:+.2e} d, phi_i "
+          f"{solid_fraction(x1, rr[nf:], spec.measurement_box(), spec.L_z):.5f} -> {col.phi:.5f}")
+    assert excess > 0.0 and np.all(col.state.x[:, 1] + col.state.radius <= top_h)
