@@ -135,17 +135,16 @@ def test_loosest_solid_fraction_is_what_the_preparation_reached():
 
 
 def test_restitution_limit_is_the_verlet_stability_of_the_dashpot():
-    # undamped velocity Verlet is neutral (|lambda| = 1) for omega dt < 2
-    assert limits.verlet_amplification(0.5, 0.0) == pytest.approx(1.0, abs=1e-12)
-    assert limits.verlet_amplification(2.1, 0.0) > 1.0
+    # the limit brackets the change of stability of the DEM step (dem.stability's criterion, itself
+    # checked against the eigenvalues of the step's map in tests/dem/test_stability.py)
     for ds in (5.0, 20.0):
         for modes in (1.0, limits.CHAIN_MODES):
             e = limits.restitution_limit(ds, modes)
-            above = max(limits.contact_amplification(1.01 * e, ds, modes))
-            below = max(limits.contact_amplification(0.99 * e, ds, modes))
-            assert above <= 1.0 + 1e-9 < below
+            assert limits.contact_is_stable(1.01 * e, ds, modes)
+            assert not limits.contact_is_stable(0.99 * e, ds, modes)
+    e20 = limits.restitution_limit(20.0)
     with pytest.raises(SceneError, match=r"^contact\.restitution = 1e-06 is out of range for "
-                                         r"contact\.dt_safety = 20: allowed \[0\.0731, 1\]"):
+                                         rf"contact\.dt_safety = 20: allowed \[{e20:.3g}, 1\]"):
         ContactParameters(restitution=1e-6)
     # a finer step admits smaller restitutions
     ContactParameters(restitution=1e-3, dt_safety=60.0)
@@ -178,14 +177,13 @@ def _oblique_collision_energy(e: float, dt_safety: float) -> float:
 
 
 @pytest.mark.parametrize("dt_safety", [5.0, 10.0])
-def test_the_dem_gains_energy_below_the_restitution_limit_only(dt_safety):
-    # the binary limit is derived from the one-contact map; the DEM itself must agree: a sticking oblique
-    # collision loses energy above it and gains energy (E_k after > before) below it (measured: 0.46
-    # and 0.40 at 1.5 e_min; 1.58 and 2.28 at e_min/10, at dt_safety 5 and 10). The binary contact lasts
-    # only a few steps, so just below e_min the amplification has not yet won (0.43 at e_min/2, ds = 5).
+def test_the_dem_agrees_with_the_binary_restitution_limit(dt_safety):
+    # the scene's binary limit and the DEM's own refusal come from one criterion (dem.stability): just
+    # above it a sticking oblique collision runs and loses energy; just below it the DEM refuses the step
     e = limits.restitution_limit(dt_safety, modes=1.0)
-    assert _oblique_collision_energy(1.5 * e, dt_safety) < 1.0
-    assert _oblique_collision_energy(0.1 * e, dt_safety) > 1.0
+    assert _oblique_collision_energy(1.01 * e, dt_safety) < 1.0
+    with pytest.raises(ValueError, match="restitution"):
+        _oblique_collision_energy(0.99 * e, dt_safety)
 
 
 def test_the_tank_is_bounded_and_check_can_print_the_memory():

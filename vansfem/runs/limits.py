@@ -4,9 +4,9 @@ Three limits, each derived from the code it protects (docs/reliability.md gives 
 commands that measure them):
 
 - `restitution_limit`: the linear dashpot c = α_e √(m* k) (dem.contact) with the velocity-Verlet step of
-  dem.integrate, whose dashpot sees the predicted velocity v* = v_{n+1/2} + (Δt/2) a_n. For one contact
-  mode x'' = −ω² x − 2ζω x' the step is a linear map of (x, v, a); it amplifies (spectral radius > 1,
-  the explicit step gains energy) once the damping ratio and ω Δt are large together. The damping ratio
+  dem.integrate, whose stability for one damped contact mode x'' = −ω² x − 2ζω x' is the criterion of
+  `dem.stability` (its one owner); the step amplifies (the run gains energy) once the damping ratio and
+  ω Δt are large together. The damping ratio
   is ζ = −ln e / √(π² + ln² e) in the normal mode and √(7/2) ζ in the tangential one (k_t = 2/7 k_n,
   c_t = α_e √(m* k_t), and the rolling sphere's tangential mass 2/7 m*, so the same ω), and the step is
   Δt = t_c/dt_safety with t_c = π/(ω √(1 − ζ²)) (which grows as e → 0): ω Δt = π/(dt_safety √(1 − ζ²)).
@@ -29,6 +29,8 @@ import math
 
 import numpy as np
 
+from dem.stability import NORMAL_THETA, TANGENTIAL_THETA, mode_is_stable
+
 __all__ = [
     "LOOSEST_SCATTER",
     "PHI_PROJECTION_LIMIT",
@@ -36,9 +38,9 @@ __all__ = [
     "loosest_admitted_fraction",
     "projection_amplification",
     "CHAIN_MODES",
-    "contact_amplification",
+    "contact_is_stable",
+    "contact_modes",
     "restitution_limit",
-    "verlet_amplification",
 ]
 
 
@@ -51,23 +53,6 @@ def damping_ratio(restitution: float) -> float:
     return -le / math.sqrt(math.pi**2 + le * le)
 
 
-def verlet_amplification(omega_dt: float, zeta: float) -> float:
-    """Spectral radius of one dem.integrate step for x'' = −ω² x − 2ζω x' (> 1: the step gains energy).
-
-    The step (ω = 1, h = ω Δt): v_{1/2} = v + h/2 a, x' = x + h v_{1/2}, v* = v_{1/2} + h/2 a,
-    a' = −x' − 2ζ v*, v' = v_{1/2} + h/2 a'.
-    """
-    h = float(omega_dt)
-    m = np.zeros((3, 3))
-    for j in range(3):
-        x, v, a = np.eye(3)[j]
-        vh = v + 0.5 * h * a
-        x1 = x + h * vh
-        a1 = -x1 - 2.0 * zeta * (vh + 0.5 * h * a)
-        m[:, j] = (x1, vh + 0.5 * h * a1, a1)
-    return float(np.max(np.abs(np.linalg.eigvals(m))))
-
-
 TANGENTIAL_DAMPING = math.sqrt(3.5)
 """ζ_t/ζ_n: c_t = α_e √(m* k_t) on the tangential mass 2/7 m* of rolling spheres with k_t = 2/7 k_n."""
 
@@ -78,9 +63,9 @@ one pair; with the dashpot on the same springs its damping ratio grows by the sa
 weight of every packed column, so the admitted restitution is checked on that mode."""
 
 
-def contact_amplification(restitution: float, dt_safety: float, modes: float = CHAIN_MODES
-                          ) -> tuple[float, float]:
-    """(normal, tangential) amplification per step at Δt = t_c/dt_safety of the mode √modes × faster.
+def contact_modes(restitution: float, dt_safety: float, modes: float = CHAIN_MODES
+                  ) -> tuple[tuple[float, float], tuple[float, float]]:
+    """(ω Δt, ζ) of the normal and the tangential mode at Δt = t_c/dt_safety, √modes × the pair's ω.
 
     Args:
         restitution: e.
@@ -90,25 +75,32 @@ def contact_amplification(restitution: float, dt_safety: float, modes: float = C
     z = damping_ratio(restitution)
     h = math.pi / (dt_safety * math.sqrt(1.0 - z * z)) * math.sqrt(modes)
     zs = z * math.sqrt(modes)
-    return verlet_amplification(h, zs), verlet_amplification(h, TANGENTIAL_DAMPING * zs)
+    return (h, zs), (h, TANGENTIAL_DAMPING * zs)
+
+
+def contact_is_stable(restitution: float, dt_safety: float, modes: float = CHAIN_MODES) -> bool:
+    """Whether the DEM step is stable for both modes (the criterion of `dem.stability`)."""
+    (hn, zn), (ht, zt) = contact_modes(restitution, dt_safety, modes)
+    return (mode_is_stable(hn, zn, NORMAL_THETA) and mode_is_stable(ht, zt, TANGENTIAL_THETA))
 
 
 @functools.lru_cache(maxsize=4096)
 def restitution_limit(dt_safety: float, modes: float = CHAIN_MODES) -> float:
-    """The smallest e whose contacts the DEM step does not amplify, at Δt = t_c/dt_safety.
+    """The smallest e whose contacts the DEM step keeps stable, at Δt = t_c/dt_safety.
 
     At e = 1 the step is neutral (|λ| = 1 for ω Δt < 2); as e falls the damping first makes it
-    contract, then, once ζ and ω Δt are large together, amplify. The limit is the largest e below which
-    either mode amplifies (bisection on ln e, to 0.1 %), for the chain mode (`CHAIN_MODES`) by default or
-    the binary collision (``modes=1``). Denser contact networks have faster modes still (up to Z_max
-    times the pair eigenvalue), so the bound is necessary, not sufficient.
+    contract, then, once ζ and ω Δt are large together, amplify (`dem.stability`: the Jury conditions of
+    one damped contact under the velocity-Verlet step). The limit is the largest e below which either
+    mode is unstable (bisection on ln e, to 0.1 %), for the chain mode (`CHAIN_MODES`) by default or
+    the binary collision (``modes=1``). Denser contact networks have faster modes still, so the bound
+    is necessary, not sufficient.
     """
     def unstable(x: float) -> bool:
-        return max(contact_amplification(math.exp(-x), dt_safety, modes)) > 1.0 + 1e-9
+        return not contact_is_stable(math.exp(-x), dt_safety, modes)
 
     if unstable(-math.log(0.999)):
         return 1.0
-    # scan −ln e from the contracting side (e = 0.999) outwards for the first amplifying value
+    # scan −ln e from the contracting side (e = 0.999) outwards for the first unstable value
     lo, hi = -math.log(0.999), None
     x = lo
     while x < 60.0:

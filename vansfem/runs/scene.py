@@ -173,7 +173,7 @@ class ContactParameters:
             normal stiffness follows from it, k_n = m g (H_i/d) / (max_overlap · d) (linear law), so
             that a scene is stiff enough whatever its grain size.
         restitution: e in [e_min, 1], where e_min(dt_safety) is the smallest e whose contacts the DEM
-            step does not amplify (`vansfem.runs.limits.restitution_limit`: 0.073 at dt_safety = 20).
+            step keeps stable (`vansfem.runs.limits.restitution_limit`: 0.077 at dt_safety = 20).
         friction: μ_p in [0, 10].
         dt_safety: the DEM step is t_c / dt_safety, [5, 1000].
     """
@@ -187,14 +187,14 @@ class ContactParameters:
     def __post_init__(self) -> None:
         e_min = limits.restitution_limit(self.dt_safety)
         if self.restitution < e_min:
-            normal, tangential = limits.contact_amplification(self.restitution, self.dt_safety)
+            (h, zn), (_, zt) = limits.contact_modes(self.restitution, self.dt_safety)
             raise SceneError(
                 f"contact.restitution = {self.restitution:g} is out of range for contact.dt_safety = "
                 f"{self.dt_safety:g}: allowed [{e_min:.3g}, 1] (the dashpot's damping ratio "
                 f"zeta = -ln e/sqrt(pi^2 + ln^2 e) = {limits.damping_ratio(self.restitution):.3f} makes "
-                f"the velocity-Verlet step at dt = t_c/{self.dt_safety:g} amplify the fastest mode of a "
-                f"chain of grains by {max(normal, tangential):.3g} per step, so the run gains energy; "
-                f"raise dt_safety or e)")
+                f"the velocity-Verlet step at dt = t_c/{self.dt_safety:g} unstable on the fastest mode of "
+                f"a chain of grains (omega dt = {h:.3g}, zeta_n = {zn:.3g}, zeta_t = {zt:.3g}; "
+                f"dem/stability.py), so the run gains energy; raise dt_safety or e)")
 
     def validate(self) -> None:
         """Raise `SceneError` for out-of-range contact parameters (checked on construction too)."""
