@@ -45,8 +45,9 @@ from dolfinx import fem, la, mesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from vansfem.ibm.fractional import SUBPROBLEMS, ReducedKrylovSolver, fractional_options, rigid_body_modes
+from vansfem.ibm.fractional import SUBPROBLEMS, ReducedKrylovSolver, fractional_options
 from vansfem.ibm.indicator import GrainIndicator, InterfaceModel
+from vansfem.vans.nullspace import rigid_body_modes
 from vansfem.vans.periodic import PeriodicConstraint, PeriodicLinearSolver
 
 __all__ = ["IBMFlow"]
@@ -351,7 +352,8 @@ class IBMFlow:
         L_d = ufl.div(self._ut) * q * ufl.dx
         self._frac = {
             "velocity": ReducedKrylovSolver(fem.form(a_v), fem.form(L_v), cV, bcs_v, opts["velocity"],
-                                            prefix + "velocity_", near_nullspace=rigid_body_modes(V),
+                                            prefix + "velocity_",
+                                            near_nullspace=rigid_body_modes(V, orthonormal=False),
                                             block_size=gdim, fixed=[fem.form(m_v), fem.form(k_v)]),
             "pressure": ReducedKrylovSolver(fem.form(a_p), fem.form(L_p), cQ, bcs_p, opts["pressure"],
                                             prefix + "pressure_", constant_nullspace=not self._has_traction),

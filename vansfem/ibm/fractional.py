@@ -2,8 +2,8 @@
 
 The forms live in `vansfem.ibm.fluid`; this module holds what is PETSc only: a Krylov solver for one
 sub-problem reduced by a `PeriodicConstraint` (PᵀAP x_r = Pᵀb, x = P x_r) with an optional constant
-null space and a near-null space for GAMG, its default options (one flat dict per sub-problem,
-Firedrake style, under a unique prefix) and the rigid-body modes of a vector space.
+null space and a near-null space for GAMG (the rigid-body modes of `vansfem.vans.nullspace`, re-exported
+here), and its default options (one flat dict per sub-problem, Firedrake style, under a unique prefix).
 
 Sub-problems and their defaults (GAMG = smoothed aggregation, Chebyshev/Jacobi smoothing):
 
@@ -27,6 +27,7 @@ from dolfinx import fem
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from vansfem.vans.nullspace import orthonormalise, rigid_body_modes
 from vansfem.vans.periodic import PeriodicConstraint, expand_solution, reduce_rhs, reduced_vectors
 
 __all__ = ["SUBPROBLEMS", "ReducedKrylovSolver", "fractional_options", "rigid_body_modes"]
@@ -79,49 +80,6 @@ def fractional_options(symmetric: bool, rtol: float = 1e-10,
     return opts
 
 
-def rigid_body_modes(V: fem.FunctionSpace) -> list[PETSc.Vec]:
-    """Translations and rotations of a blocked vector space V (2D: 3 modes, 3D: 6) as PETSc Vecs."""
-    gdim = V.mesh.geometry.dim
-    bs = V.dofmap.index_map_bs
-    if bs != gdim:
-        raise ValueError(f"V block size = {bs} is out of range: a vector space of {gdim} components")
-    n_owned = V.dofmap.index_map.size_local
-    x = V.tabulate_dof_coordinates()[:n_owned]
-    n_modes = 3 if gdim == 2 else 6
-    basis = [la_vec(V) for _ in range(n_modes)]
-    arrs = [b.array.reshape(-1, gdim) for b in basis]
-    for k in range(gdim):
-        arrs[k][:, k] = 1.0
-    if gdim == 2:
-        arrs[2][:, 0], arrs[2][:, 1] = -x[:, 1], x[:, 0]
-    else:
-        arrs[3][:, 0], arrs[3][:, 1] = -x[:, 1], x[:, 0]
-        arrs[4][:, 0], arrs[4][:, 2] = x[:, 2], -x[:, 0]
-        arrs[5][:, 2], arrs[5][:, 1] = x[:, 1], -x[:, 2]
-    return basis
-
-
-def la_vec(V: fem.FunctionSpace) -> PETSc.Vec:
-    """An owned-size PETSc Vec of V (no ghosts), zero."""
-    imap = V.dofmap.index_map
-    bs = V.dofmap.index_map_bs
-    v = PETSc.Vec().createMPI((imap.size_local * bs, imap.size_global * bs), bsize=bs, comm=V.mesh.comm)
-    v.set(0.0)
-    return v
-
-
-def _orthonormalise(vecs: list[PETSc.Vec]) -> list[PETSc.Vec]:
-    out: list[PETSc.Vec] = []
-    for v in vecs:
-        for q in out:
-            v.axpy(-v.dot(q), q)
-        nrm = v.norm()
-        if nrm > 1e-12:
-            v.scale(1.0 / nrm)
-            out.append(v)
-    return out
-
-
 class ReducedKrylovSolver:
     """a(·,·) = L(·) with Dirichlet bcs, reduced by an optional `PeriodicConstraint`, solved by a KSP.
 
@@ -132,7 +90,8 @@ class ReducedKrylovSolver:
         options: PETSc options without prefix (e.g. from `fractional_options`).
         prefix: unique options prefix.
         constant_nullspace: the constant spans the null space (P1 Neumann/periodic Laplacian).
-        near_nullspace: full-space owned Vecs (e.g. `rigid_body_modes`) for GAMG; reduced here.
+        near_nullspace: full-space owned Vecs (e.g. ``rigid_body_modes(V, orthonormal=False)``) for
+            GAMG; restricted to the reduced space and orthonormalised there.
         block_size: block size to set on the reduced matrix (gdim for a vector space).
         fixed: forms on the same spaces whose matrices F_i do not change; they are assembled once
             (Dirichlet rows and columns zeroed, zero diagonal) and the operator is
@@ -192,7 +151,7 @@ class ReducedKrylovSolver:
         self.near = None
         if near_nullspace:
             vecs = [self._restrict(v) for v in near_nullspace]
-            vecs = _orthonormalise(vecs)
+            vecs = orthonormalise(vecs)
             self.near = PETSc.NullSpace().create(vectors=vecs, comm=comm)
         self.seconds = {"assemble": 0.0, "reduce": 0.0, "solve": 0.0}
         self.iterations = 0

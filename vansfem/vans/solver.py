@@ -34,7 +34,7 @@ from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from vansfem.vans import forms, petsc_options, preconditioners
+from vansfem.vans import forms, nullspace, petsc_options, preconditioners
 from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure, Velocity
 from vansfem.vans.closures import ViscosityLaw
 
@@ -490,32 +490,7 @@ class VANSSolver:
 
     def _rigid_body_modes(self) -> Any:
         """Orthonormal rigid-body modes of the velocity space (near-null space for GAMG)."""
-        V = self.V
-        gdim = self.mesh.geometry.dim
-        n = V.dofmap.index_map.size_local
-        xyz = V.tabulate_dof_coordinates()[:n, :gdim]
-        modes = []
-        for k in range(gdim):
-            m = np.zeros((n, gdim))
-            m[:, k] = 1.0
-            modes.append(m)
-        if gdim == 2:
-            modes.append(np.column_stack([-xyz[:, 1], xyz[:, 0]]))
-        else:
-            x, y, z = xyz.T
-            zero = np.zeros(n)
-            modes += [np.column_stack([-y, x, zero]), np.column_stack([zero, -z, y]),
-                      np.column_stack([z, zero, -x])]
-        vecs = []
-        for m in modes:
-            v = PETSc.Vec().createMPI((n * gdim, PETSc.DECIDE), bsize=gdim, comm=self.comm)
-            v.setArray(m.ravel())
-            vecs.append(v)
-        for i, v in enumerate(vecs):  # modified Gram-Schmidt
-            for w in vecs[:i]:
-                v.axpy(-v.dot(w), w)
-            v.normalize()
-        return PETSc.NullSpace().create(vectors=vecs, comm=self.comm)
+        return nullspace.near_nullspace(self.V)
 
     # =====================================================================================
     # particle fields
