@@ -9,17 +9,14 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from dem.binning import axis_cell
+
 
 @numba.njit(cache=True)
 def _cell_of(p, lo, inv_h, nc):
     c = np.empty(3, dtype=np.int64)
     for a in range(3):
-        k = int((p[a] - lo[a]) * inv_h[a])
-        if k < 0:
-            k = 0
-        if k >= nc[a]:
-            k = nc[a] - 1
-        c[a] = k
+        c[a] = axis_cell((p[a] - lo[a]) * inv_h[a], nc[a])
     return c
 
 

@@ -10,10 +10,11 @@ reversed the pair's order). All O(N).
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
+
+# the cell of each particle: the shared binning kernel (⌊(x − lower)·inv_h⌋ clamped, x fastest)
+from dem.binning import cell_indices as _cell_of
 
 __all__ = ["CellGrid", "rebuild", "grid_for"]
 
@@ -75,21 +76,6 @@ def grid_for(lower: np.ndarray, upper: np.ndarray, cutoff: float, n_particles: i
         h *= 1.2
     inv_h = ncell / length
     return CellGrid(ncell, inv_h.astype(np.float64), cutoff)
-
-
-@numba.njit(**JIT)
-def _cell_of(x, lower, inv_h, ncell, cell):
-    n = x.shape[0]
-    nx, ny, nz = ncell[0], ncell[1], ncell[2]
-    for i in range(n):
-        cx = int(math.floor((x[i, 0] - lower[0]) * inv_h[0]))
-        cy = int(math.floor((x[i, 1] - lower[1]) * inv_h[1]))
-        cz = int(math.floor((x[i, 2] - lower[2]) * inv_h[2]))
-        # clamping keeps neighbours within one cell of each other (monotone, 1-Lipschitz)
-        cx = min(max(cx, 0), nx - 1)
-        cy = min(max(cy, 0), ny - 1)
-        cz = min(max(cz, 0), nz - 1)
-        cell[i] = (cz * ny + cy) * nx + cx
 
 
 @numba.njit(**JIT)

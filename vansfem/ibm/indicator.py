@@ -40,6 +40,8 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from dem.binning import bin_points
+
 __all__ = [
     "GrainIndicator",
     "InterfaceModel",
@@ -148,33 +150,7 @@ def solid_fraction_ratio(sigma_over_d: float | np.ndarray, contact_over_sigma: f
 # numba kernels
 # ----------------------------------------------------------------------------------------------------
 @numba.njit(cache=True)
-def _build_grid(points, origin, h, ncell):
-    """Bucket the points on a regular background grid: CSR (cell_start, cell_points)."""
-    n = points.shape[0]
-    cell_of = np.empty(n, dtype=np.int64)
-    counts = np.zeros(ncell[0] * ncell[1] * ncell[2] + 1, dtype=np.int64)
-    for i in range(n):
-        c = np.empty(3, dtype=np.int64)
-        for k in range(3):
-            ck = int(math.floor((points[i, k] - origin[k]) / h))
-            c[k] = min(max(ck, 0), ncell[k] - 1)
-        cid = (c[0] * ncell[1] + c[1]) * ncell[2] + c[2]
-        cell_of[i] = cid
-        counts[cid + 1] += 1
-    for c in range(counts.shape[0] - 1):
-        counts[c + 1] += counts[c]
-    start = counts.copy()
-    order = np.empty(n, dtype=np.int64)
-    fill = counts[:-1].copy()
-    for i in range(n):
-        cid = cell_of[i]
-        order[fill[cid]] = i
-        fill[cid] += 1
-    return start, order
-
-
-@numba.njit(cache=True)
-def _count_pass(points, start, order, origin, h, ncell, centres, support):
+def _count_pass(points, start, order, origin, inv_h, ncell, centres, support):
     """Number of points within `support` of each centre (an image of a grain)."""
     m = centres.shape[0]
     counts = np.zeros(m, dtype=np.int64)
@@ -183,12 +159,13 @@ def _count_pass(points, start, order, origin, h, ncell, centres, support):
         lo = np.empty(3, dtype=np.int64)
         hi = np.empty(3, dtype=np.int64)
         for k in range(3):
-            lo[k] = max(int(math.floor((centres[j, k] - rs - origin[k]) / h)), 0)
-            hi[k] = min(int(math.floor((centres[j, k] + rs - origin[k]) / h)), ncell[k] - 1)
+            # the cell formula of dem.binning (⌊(x − o)·inv_h⌋), so that no point within rs is missed
+            lo[k] = max(int(math.floor((centres[j, k] - rs - origin[k]) * inv_h[k])), 0)
+            hi[k] = min(int(math.floor((centres[j, k] + rs - origin[k]) * inv_h[k])), ncell[k] - 1)
         for a in range(lo[0], hi[0] + 1):
             for b in range(lo[1], hi[1] + 1):
                 for c in range(lo[2], hi[2] + 1):
-                    cid = (a * ncell[1] + b) * ncell[2] + c
+                    cid = (c * ncell[1] + b) * ncell[0] + a       # x fastest (dem.binning)
                     for q in range(start[cid], start[cid + 1]):
                         i = order[q]
                         dx = points[i, 0] - centres[j, 0]
@@ -200,7 +177,7 @@ def _count_pass(points, start, order, origin, h, ncell, centres, support):
 
 
 @numba.njit(cache=True)
-def _fill_pass(points, start, order, origin, h, ncell, centres, support, r_half, sigma, offsets,
+def _fill_pass(points, start, order, origin, inv_h, ncell, centres, support, r_half, sigma, offsets,
                ent_point, ent_alpha):
     """Fill the (point, α_j) entries of each image (CSR by image, offsets from `_count_pass`)."""
     m = centres.shape[0]
@@ -210,12 +187,13 @@ def _fill_pass(points, start, order, origin, h, ncell, centres, support, r_half,
         lo = np.empty(3, dtype=np.int64)
         hi = np.empty(3, dtype=np.int64)
         for k in range(3):
-            lo[k] = max(int(math.floor((centres[j, k] - rs - origin[k]) / h)), 0)
-            hi[k] = min(int(math.floor((centres[j, k] + rs - origin[k]) / h)), ncell[k] - 1)
+            # the cell formula of dem.binning (⌊(x − o)·inv_h⌋), so that no point within rs is missed
+            lo[k] = max(int(math.floor((centres[j, k] - rs - origin[k]) * inv_h[k])), 0)
+            hi[k] = min(int(math.floor((centres[j, k] + rs - origin[k]) * inv_h[k])), ncell[k] - 1)
         for a in range(lo[0], hi[0] + 1):
             for b in range(lo[1], hi[1] + 1):
                 for c in range(lo[2], hi[2] + 1):
-                    cid = (a * ncell[1] + b) * ncell[2] + c
+                    cid = (c * ncell[1] + b) * ncell[0] + a       # x fastest (dem.binning)
                     for q in range(start[cid], start[cid + 1]):
                         i = order[q]
                         dx = points[i, 0] - centres[j, 0]
@@ -338,8 +316,10 @@ class GrainIndicator:
             ncell = np.maximum(np.ceil((pmax - pmin) / cell_size).astype(np.int64), 1)
         self._origin = pmin.astype(float)
         self._h = float(cell_size)
+        self._inv_h = np.full(3, 1.0 / self._h)
         self._ncell = ncell
-        self._start, self._order = _build_grid(pts, self._origin, self._h, self._ncell)
+        # the background grid: the points sorted by cell (CSR start/order), the shared DEM kernel
+        _, self._start, self._order = bin_points(pts, self._origin, self._inv_h, self._ncell)
         self.alpha = np.zeros(n)
         self.velocity = np.zeros((n, 3))
         self._touched = np.zeros(0, dtype=np.int64)
@@ -403,14 +383,14 @@ class GrainIndicator:
         centres, image_grain = self._images(x, reach)
         sup = reach[image_grain]
         rh = np.asarray(self.model.r_half(radius), dtype=float)[image_grain]
-        counts = _count_pass(self.points, self._start, self._order, self._origin, self._h, self._ncell,
+        counts = _count_pass(self.points, self._start, self._order, self._origin, self._inv_h, self._ncell,
                              centres, sup)
         offsets = np.zeros(centres.shape[0] + 1, dtype=np.int64)
         np.cumsum(counts, out=offsets[1:])
         ne = int(offsets[-1])
         ent_point = np.empty(ne, dtype=np.int64)
         ent_alpha = np.empty(ne)
-        _fill_pass(self.points, self._start, self._order, self._origin, self._h, self._ncell, centres,
+        _fill_pass(self.points, self._start, self._order, self._origin, self._inv_h, self._ncell, centres,
                    sup, rh, self.model.sigma, offsets, ent_point, ent_alpha)
         ent_image = np.repeat(np.arange(centres.shape[0]), counts)
         weight = np.empty(ne)
