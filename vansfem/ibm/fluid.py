@@ -18,9 +18,15 @@ for the validation against Hasimoto / Zick & Homsy.
 (Guermond, Minev & Shen 2006) with the same forcing, convection and BDF (docs/ibm.md §3); its PETSc
 set-up lives in vansfem.ibm.fractional.
 
-The penalty (ρ/τ) α is the VANS implicit drag β(⟨v⟩_p − u) with β = ρα/τ, ⟨v⟩_p = ū and ε = 1 — the
-fluid solve of vansfem.vans.solver could be reused here once it accepts a P1 β, a P1 source β⟨v⟩_p and the
-periodic reduction of vansfem.vans.periodic (docs/ibm.md).
+Architecture: the fluid is the VANS model of vansfem.vans.forms with ε ≡ 1 (model A), η_eff = η and the
+drag β(⟨v⟩_p − u) with β = ρα_h/τ: its forms are `forms.momentum_residual` + `forms.continuity_residual`
+(+ `forms.conservative_convection`), split into lhs/rhs. Two IBM choices are made through the
+coefficients, not new physics: ⟨v⟩_p = 0 with the explicit part of the penalty, I_h(β ū) = (ρ/τ) m_h,
+given as the force density f (with G) — the interpolant of α ū, not the product α_h ū_h, is what makes
+(1.4)–(1.5) below exactly additive — and the do-nothing condition on the traction facets as VANS
+pressure boundaries with p₀ = 0. What stays here is IBM-specific: the periodic reduction PᵀAP
+(vansfem.vans.periodic, a solver option), the fractional-step sub-problems (their velocity operator
+assembled term by term from the same VANS residual) and the exact discrete force balance.
 
 Hydrodynamic force and torque on grain j (seed (1.4)–(1.5)), discretely and exactly additive over the
 grains: with c = α/Σ_k α_k (the cap of the combination) and the P1 nodal weights a_j(v) = c α_j(v),
@@ -37,6 +43,8 @@ The vertex moments ∫ φ_v x dV and ∫ φ_v x × u dV make the torque integral
 
 from __future__ import annotations
 
+import dataclasses
+
 import basix.ufl
 import dolfinx_solver  # noqa: F401  (must precede dolfinx/petsc4py)
 import numpy as np
@@ -47,10 +55,16 @@ from petsc4py import PETSc
 
 from vansfem.ibm.fractional import SUBPROBLEMS, ReducedKrylovSolver, fractional_options
 from vansfem.ibm.indicator import GrainIndicator, InterfaceModel
+from vansfem.vans import forms
 from vansfem.vans.nullspace import rigid_body_modes
 from vansfem.vans.periodic import PeriodicConstraint, PeriodicLinearSolver
 
 __all__ = ["IBMFlow"]
+
+
+def _pure_fluid(phi):
+    """η_eff/η = 1: the IBM fluid is the pure fluid (ε ≡ 1), the grains act through the penalty only."""
+    return 1.0
 
 
 def _pos(name: str, value: float) -> float:
@@ -190,31 +204,28 @@ class IBMFlow:
         self.constraint = (PeriodicConstraint(self.W, self.lower, self.upper, periodic)
                            if any(periodic) and scheme == "monolithic" else None)
 
-        # forms
+        # forms: the VANS residual of vansfem.vans.forms with ε = 1 (model A), β = ρα/τ, ⟨v⟩_p = 0 and the
+        # explicit part of the penalty, I_h(β ū) = (ρ/τ) m_h, with G as the force density f
         u, p = ufl.TrialFunctions(self.W)
         v, q = ufl.TestFunctions(self.W)
         lam = fem.Constant(msh, PETSc.ScalarType(self.rho / self.tau))
         self._lam = lam
-        body = fem.Constant(msh, PETSc.ScalarType(tuple(self.rho * g + G)))
-        self._body = body
-        D = ufl.sym
-        a_st = (2 * self.eta * ufl.inner(D(ufl.grad(u)), D(ufl.grad(v))) - p * ufl.div(v)
-                - q * ufl.div(u) + lam * self.alpha * ufl.inner(u, v)) * ufl.dx
-        L_st = (ufl.inner(body, v) + lam * ufl.inner(self.momentum, v)) * ufl.dx
-        self._c0 = fem.Constant(msh, PETSc.ScalarType(1.0))
-        self._c1 = fem.Constant(msh, PETSc.ScalarType(1.0))
-        self._c2 = fem.Constant(msh, PETSc.ScalarType(0.0))
-        rdt = self.rho / self.dt
-        u_star = self._c1 * self.u_n + self._c2 * self.u_nm1    # BDF history (also the extrapolation)
-        a_tr = a_st + rdt * self._c0 * ufl.inner(u, v) * ufl.dx
-        L_tr = L_st + rdt * ufl.inner(u_star, v) * ufl.dx
+        self._traction = self._traction_facets()
+        self._dx = ufl.Measure("dx", domain=msh)
+        self._pressure_boundaries = self._traction_boundaries()
+        self.coefficients = self._vans_coefficients(g, G)
+        c_steady = dataclasses.replace(self.coefficients, inv_dt=0.0)        # steady: no storage, no ∂ε/∂t
+        F_st = (forms.momentum_residual("A", "none", c_steady, u, p, v, self._dx, self._pressure_boundaries)
+                + forms.continuity_residual(c_steady, u, q, self._dx))
+        F_tr = (forms.momentum_residual("A", "none", self.coefficients, u, p, v, self._dx,
+                                        self._pressure_boundaries)
+                + forms.continuity_residual(self.coefficients, u, q, self._dx))
         if self.inertia:
-            self._e1 = fem.Constant(msh, PETSc.ScalarType(1.0))
-            self._e2 = fem.Constant(msh, PETSc.ScalarType(0.0))
-            u_adv = self._e1 * self.u_n + self._e2 * self.u_nm1
-            # conservative form ∇·(u ⊗ u*): tested with a constant it vanishes on a periodic box, so the
-            # discrete fluid momentum changes only through the forcing and the body force (exact balance)
-            a_tr += -self.rho * ufl.inner(ufl.outer(u, u_adv), ufl.grad(v)) * ufl.dx
+            # the Oseen step in conservative form: tested with a constant it vanishes on a periodic box, so
+            # the discrete fluid momentum changes only through the forcing and the body force (exact balance)
+            F_tr += forms.conservative_convection(self.coefficients, u, v, self._dx)
+        a_st, L_st = ufl.lhs(F_st), ufl.rhs(F_st)
+        a_tr, L_tr = ufl.lhs(F_tr), ufl.rhs(F_tr)
         # pressure null space when no traction boundary exists (closed or periodic)
         n = (self.W.dofmap.index_map.size_local + self.W.dofmap.index_map.num_ghosts) * self.W.dofmap.bs
         pmask = np.zeros(n, bool)
@@ -265,6 +276,70 @@ class IBMFlow:
                                                        prefix + kind + "_", masks)
         return self._solvers[kind]
 
+    # -- the VANS forms with ε = 1 -------------------------------------------------------------------
+    def _traction_facets(self) -> np.ndarray:
+        """Exterior facets neither on a periodic face nor Dirichlet: the traction (do-nothing) boundary."""
+        msh, gdim = self.msh, self.gdim
+        fdim = msh.topology.dim - 1
+        ext = mesh.exterior_facet_indices(msh.topology)
+        mid = mesh.compute_midpoints(msh, fdim, ext) if ext.size else np.zeros((0, 3))
+        free = np.ones(ext.shape[0], bool)
+        tol = 1e-8 * float(np.linalg.norm(self.upper[:gdim] - self.lower[:gdim]))
+        for k in range(gdim):
+            if self.periodic[k]:
+                free &= ~(np.abs(mid[:, k] - self.lower[k]) < tol)
+                free &= ~(np.abs(mid[:, k] - self.upper[k]) < tol)
+        if self._bc_facets:
+            free &= ~np.isin(ext, np.concatenate(self._bc_facets))
+        traction = ext[free].astype(np.int32)
+        self._has_traction = self.comm.allreduce(int(traction.size)) > 0
+        return traction
+
+    def _traction_boundaries(self) -> list:
+        """The VANS prescribed-pressure boundaries [(ds, p₀ = 0)] on the traction facets (or none).
+
+        With them the gradient-form pressure term ∫ ∇p·v − ∮ p v·n of the VANS residual is −∫ p ∇·v, the
+        do-nothing condition (−pI + 2ηD(u))·n = 0; on periodic faces and Dirichlet facets nothing is
+        needed (the face terms cancel in the reduction, or v = 0).
+        """
+        if not self._has_traction:
+            return []
+        fdim = self.msh.topology.dim - 1
+        tags = mesh.meshtags(self.msh, fdim, self._traction, np.ones(self._traction.size, np.int32))
+        return [(ufl.Measure("ds", domain=self.msh, subdomain_data=tags)(1), 0.0)]
+
+    def _vans_coefficients(self, g: np.ndarray, G: np.ndarray) -> forms.VANSCoefficients:
+        """The VANS coefficients of the IBM fluid: ε ≡ 1, η_eff = η, β = λ α_h, ⟨v⟩_p = 0, f = λ m_h + G.
+
+        λ = ρ/τ.
+        The penalty (ρ/τ)(m_h − α_h u) is the VANS drag β(⟨v⟩_p − u) with its implicit part −β u and its
+        explicit part I_h(β ū) = (ρ/τ) m_h given as the force density: the P1 interpolant of α ū rather
+        than the product α_h ū_h is what makes the grain forces (1.4)–(1.5) exactly additive. The BDF
+        (a0, a1, a2) and extrapolation (e0, e1) coefficients are Constants set by `step`.
+        """
+        msh, gdim = self.msh, self.gdim
+
+        def const(x):
+            return fem.Constant(msh, PETSc.ScalarType(x))
+
+        self._a0, self._a1, self._a2 = const(1.0), const(-1.0), const(0.0)
+        self._e0, self._e1 = const(1.0), const(0.0)
+        return forms.VANSCoefficients(
+            rho=self.rho, eta=self.eta, g=const(tuple(g)), eps=1.0, eps_n=1.0, eps_nm1=1.0,
+            beta=self._lam * self.alpha, vp=ufl.zero(gdim), f=self._lam * self.momentum + const(tuple(G)),
+            u_n=self.u_n, u_nm1=self.u_nm1, inv_dt=1.0 / self.dt, a0=self._a0, a1=self._a1, a2=self._a2,
+            e0=self._e0, e1=self._e1, viscosity=_pure_fluid)
+
+    def _vans_term(self, u, v, dx: ufl.Measure, **others) -> ufl.Form:
+        """One term of the VANS momentum operator: the lhs of the residual with ``others`` replaced.
+
+        E.g. rho=0, eta=0 leaves the drag β u·v; rho=0, beta=0 the viscous term; rho = inv_dt = a0 = 1,
+        eta = beta = 0 the mass u·v. The fractional velocity step assembles them separately.
+        """
+        c = dataclasses.replace(self.coefficients, **others)
+        p0 = fem.Constant(self.msh, PETSc.ScalarType(0.0))
+        return ufl.lhs(forms.momentum_residual("A", "none", c, u, p0, v, dx))
+
     # -- fractional step (pressure correction) --------------------------------------------------------
     def _setup_fractional(self, petsc_options: dict | None, prefix: str) -> None:
         """Forms and solvers of the rotational incremental pressure correction (docs/ibm.md §3)."""
@@ -285,19 +360,8 @@ class IBMFlow:
         for facets, f in zip(self._bc_facets, funcs, strict=True):
             if comm.allreduce(len(facets)) > 0:
                 bcs_v.append(fem.dirichletbc(f, fem.locate_dofs_topological(V, fdim, facets)))
-        # a traction (do-nothing) boundary: exterior facets neither periodic nor Dirichlet → φ = 0 there
-        ext = mesh.exterior_facet_indices(msh.topology)
-        mid = mesh.compute_midpoints(msh, fdim, ext) if ext.size else np.zeros((0, 3))
-        free = np.ones(ext.shape[0], bool)
-        tol = 1e-8 * float(np.linalg.norm(self.upper[:gdim] - self.lower[:gdim]))
-        for k in range(gdim):
-            if self.periodic[k]:
-                free &= ~(np.abs(mid[:, k] - self.lower[k]) < tol)
-                free &= ~(np.abs(mid[:, k] - self.upper[k]) < tol)
-        if self._bc_facets:
-            free &= ~np.isin(ext, np.concatenate(self._bc_facets))
-        traction = ext[free].astype(np.int32)
-        self._has_traction = comm.allreduce(int(traction.size)) > 0
+        # a traction (do-nothing) boundary: φ = 0 there
+        traction = self._traction
         bcs_p = []
         if self._has_traction:
             dofs_p = fem.locate_dofs_topological(Q, fdim, traction)
@@ -326,28 +390,27 @@ class IBMFlow:
 
         u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
         ph, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
-        D = ufl.sym
-        rdt = self.rho / self.dt
-        lam = self._lam
-        # A_v = (ρ c0/Δt) M + K (assembled once) + the penalty and convection (reassembled each step)
-        m_v = ufl.inner(u, v) * ufl.dx
-        k_v = 2 * self.eta * ufl.inner(D(ufl.grad(u)), D(ufl.grad(v))) * ufl.dx
-        self._penalty_ufl = lam * self.alpha * ufl.inner(u, v)
-        a_v = self._penalty_ufl * ufl.dx
-        u_adv = self._e1 * self.u_n + self._e2 * self.u_nm1 if self.inertia else None
+        c, dx = self.coefficients, self._dx
+        # the velocity step is the monolithic momentum equation with the pressure lagged (p = p*); its
+        # operator A_v = (ρ a0/Δt) M + K (assembled once) + the penalty and convection (reassembled each
+        # step) takes each term from the same VANS residual
+        m_v = self._vans_term(u, v, dx, rho=1.0, inv_dt=1.0, a0=1.0, eta=0.0, beta=0.0)
+        k_v = self._vans_term(u, v, dx, rho=0.0, beta=0.0)
+        self._penalty_form = lambda dx_: self._vans_term(u, v, dx_, rho=0.0, eta=0.0)
+        a_v = self._penalty_form(dx)
         if self.inertia and not explicit:
-            a_v += -self.rho * ufl.inner(ufl.outer(u, u_adv), ufl.grad(v)) * ufl.dx
-        u_hist = self._c1 * self.u_n + self._c2 * self.u_nm1
-        L_v = (ufl.inner(self._body, v) + lam * ufl.inner(self.momentum, v) + rdt * ufl.inner(u_hist, v)
-               + self._p_star * ufl.div(v)) * ufl.dx
+            a_v += forms.conservative_convection(c, u, v, dx)
+        F_v = forms.momentum_residual("A", "none", c, u, self._p_star, v, dx, self._pressure_boundaries)
         if explicit:
             # extrapolated u* ⊗ u* on the right-hand side (conservative: ∫ of it against a constant is 0)
-            L_v += self.rho * ufl.inner(ufl.outer(u_adv, u_adv), ufl.grad(v)) * ufl.dx
+            u_adv = forms.extrapolated_velocity(c)
+            F_v += forms.conservative_convection(c, u_adv, v, dx, advecting=u_adv)
+        L_v = ufl.rhs(F_v)
         # with the penalty the only varying part, it is integrated over the cells where α > 0 only
         self._penalty_cells: np.ndarray | None = np.zeros(0, np.int32) if not (
             self.inertia and not explicit) else None
         a_p = ufl.inner(ufl.grad(ph), ufl.grad(q)) * ufl.dx
-        L_p = -rdt * self._c0 * ufl.div(self._ut) * q * ufl.dx
+        L_p = -(self.rho / self.dt) * self._a0 * ufl.div(self._ut) * q * ufl.dx
         a_d = ph * q * ufl.dx
         L_d = ufl.div(self._ut) * q * ufl.dx
         self._frac = {
@@ -369,7 +432,7 @@ class IBMFlow:
         self.w.x.array[np.asarray(self._q_map).reshape(-1)] = self._p.x.array
 
     def _step_fractional(self) -> None:
-        c0, c1, c2 = (float(self._c0.value), float(self._c1.value), float(self._c2.value))
+        c0, c1, c2 = (float(self._a0.value), -float(self._a1.value), -float(self._a2.value))
         (phi_n, c0_n), (phi_nm1, c0_nm1) = self._phi_hist
         # the BDF history in terms of u^k = ũ^k − Δt/(ρ c0^k) ∇φ^k moves the φ^k into the pressure
         self._p_star.x.array[:] = self._p.x.array + (c1 / c0_n) * phi_n + (c2 / c0_nm1) * phi_nm1
@@ -404,7 +467,7 @@ class IBMFlow:
             return
         self._penalty_cells = cells
         dx = ufl.Measure("dx", domain=self.msh, subdomain_data=[(1, cells)])
-        self._frac["velocity"].set_form(fem.form(self._penalty_ufl * dx(1)))
+        self._frac["velocity"].set_form(fem.form(self._penalty_form(dx(1))))
 
     def solver_seconds(self) -> dict[str, dict[str, float]]:
         """Accumulated wall time per sub-problem of the fractional scheme (max over ranks) [s].
@@ -506,13 +569,11 @@ class IBMFlow:
         first = self._steps == 0 or self.bdf == 1
         self._bdf_used = 1 if first else 2
         if first:
-            self._c0.value, self._c1.value, self._c2.value = 1.0, 1.0, 0.0
-            if self.inertia:
-                self._e1.value, self._e2.value = 1.0, 0.0
+            self._a0.value, self._a1.value, self._a2.value = 1.0, -1.0, 0.0
+            self._e0.value, self._e1.value = 1.0, 0.0
         else:
-            self._c0.value, self._c1.value, self._c2.value = 1.5, 2.0, -0.5
-            if self.inertia:
-                self._e1.value, self._e2.value = 2.0, -1.0
+            self._a0.value, self._a1.value, self._a2.value = 1.5, -2.0, 0.5
+            self._e0.value, self._e1.value = 2.0, -1.0
         if self.scheme == "fractional":
             self._step_fractional()
         else:

@@ -262,3 +262,29 @@ def particle_force_terms(model: str, c: VANSCoefficients, u: Any, p: Any) -> dic
         "drag_coefficient": beta_t,
         "drag_density_on_fluid": beta_t * (c.vp - u),
     }
+
+
+def conservative_convection(c: VANSCoefficients, u: Any, v: Any, dx: ufl.Measure,
+                            advecting: Any = None) -> ufl.Form:
+    """−∫ ρ_f ε (u ⊗ u*) : ∇v: the convection ∫ ρ_f ∇·(ε u ⊗ u*)·v integrated by parts, flux dropped.
+
+    u* is ``advecting`` (default the extrapolation e0 uⁿ + e1 uⁿ⁻¹ of :func:`extrapolated_velocity`).
+    Tested with a constant v it is zero term by term, on any mesh and with any quadrature, so the
+    discrete momentum of a periodic or closed box changes only through the body and drag forces (the
+    exact fluid–grain balance of the IBM, docs/ibm.md §2). It equals the ``"extrapolated"`` term of
+    :func:`momentum_residual` up to the boundary flux ∮ ρ_f ε (u*·n)(u·v), which vanishes where v = 0
+    and cancels between paired periodic faces; on an open boundary its natural condition carries the
+    momentum flux as well.
+
+    Args:
+        c: coefficients (ρ_f, ε, and uⁿ, uⁿ⁻¹, e0, e1 for the default u*).
+        u: convected velocity (TrialFunction for the Oseen step, or a Function for an explicit term).
+        v: velocity test function.
+        dx: cell measure.
+        advecting: u* [m s⁻¹], if not the extrapolated velocity.
+
+    Returns:
+        The UFL form (add it to the residual of :func:`momentum_residual` with ``convection="none"``).
+    """
+    w = extrapolated_velocity(c) if advecting is None else advecting
+    return -c.rho * ufl.inner(c.eps * ufl.outer(u, w), ufl.grad(v)) * dx
