@@ -91,11 +91,7 @@ def run(flow: IBMFlow, x: np.ndarray, v: np.ndarray, radius: np.ndarray, steps: 
         t1 = time.perf_counter()
         if mono:
             # the monolithic step part by part (BDF coefficients as in IBMFlow.step)
-            first = flow._steps == 0 or flow.bdf == 1
-            flow._bdf_used = 1 if first else 2
-            flow._c0.value, flow._c1.value, flow._c2.value = (1.0, 1.0, 0.0) if first else (1.5, 2.0, -0.5)
-            if flow.inertia:
-                flow._e1.value, flow._e2.value = (1.0, 0.0) if first else (2.0, -1.0)
+            flow._set_time_coefficients()
             solver = flow._solver("step")
             solver.A.zeroEntries()
             solver._fp.assemble_matrix(solver.A, solver.a, bcs=solver.bcs)

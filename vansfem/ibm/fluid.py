@@ -311,9 +311,8 @@ class IBMFlow:
     def _vans_coefficients(self, g: np.ndarray, G: np.ndarray) -> forms.VANSCoefficients:
         """The VANS coefficients of the IBM fluid: ε ≡ 1, η_eff = η, β = λ α_h, ⟨v⟩_p = 0, f = λ m_h + G.
 
-        λ = ρ/τ.
-        The penalty (ρ/τ)(m_h − α_h u) is the VANS drag β(⟨v⟩_p − u) with its implicit part −β u and its
-        explicit part I_h(β ū) = (ρ/τ) m_h given as the force density: the P1 interpolant of α ū rather
+        λ = ρ/τ. The penalty λ(m_h − α_h u) is the VANS drag β(⟨v⟩_p − u) with its implicit part −β u and
+        its explicit part I_h(β ū) = λ m_h given as the force density: the P1 interpolant of α ū rather
         than the product α_h ū_h is what makes the grain forces (1.4)–(1.5) exactly additive. The BDF
         (a0, a1, a2) and extrapolation (e0, e1) coefficients are Constants set by `step`.
         """
@@ -564,8 +563,8 @@ class IBMFlow:
         """Steady penalised Stokes with the current grains (Brinkman penalty ρ/τ inside them)."""
         self._solver("steady").solve(self.w, reassemble_matrix=True)
 
-    def step(self) -> None:
-        """One fluid step t^n → t^{n+1} with the grains of the last `set_grains` (at t^{n+1})."""
+    def _set_time_coefficients(self) -> None:
+        """BDF (a0, a1, a2) and extrapolation (e0, e1) of the next step: BDF1 first (or bdf=1), else BDF2."""
         first = self._steps == 0 or self.bdf == 1
         self._bdf_used = 1 if first else 2
         if first:
@@ -574,6 +573,10 @@ class IBMFlow:
         else:
             self._a0.value, self._a1.value, self._a2.value = 1.5, -2.0, 0.5
             self._e0.value, self._e1.value = 2.0, -1.0
+
+    def step(self) -> None:
+        """One fluid step t^n → t^{n+1} with the grains of the last `set_grains` (at t^{n+1})."""
+        self._set_time_coefficients()
         if self.scheme == "fractional":
             self._step_fractional()
         else:
