@@ -2,7 +2,7 @@
 
 Prints one JSON object on stdout. Points: uniform random in the unit cube (seed 0); the grid has
 about 2 points per cell (cubic cells, edge (2/n)^{1/3}); every kernel returns the per-cell lists of
-the same grid (checked: the same cells and, within each cell, the same points). Each time is the
+the same grid (checked at 10⁴ points: every kernel puts the same points in every cell). Each time is the
 best of ``--repeat`` calls after one untimed call (numba compilation), single thread.
 
 Kernels (the former ones are frozen copies of the code they replaced, so that the comparison stays
@@ -170,6 +170,22 @@ def run(n: int, repeat: int) -> dict:
         assert all(np.array_equal(a, b) for a, b in zip(ref, _lists_x_fastest(s, o, ncell), strict=True))
         bs, bo = build_box_grid(x, x, lo, np.full(3, hh), ncell)
         assert all(np.array_equal(a, b) for a, b in zip(ref, _lists_x_fastest(bs, bo, ncell), strict=True))
+        # the former indicator numbered its cells z fastest: (c_x n_y + c_y) n_z + c_z
+        ist, iod = _old_indicator(x, lo, hh, ncell)
+        nx, ny, nz = ncell
+        for c in range(int(np.prod(ncell))):
+            cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
+            k = (cx * ny + cy) * nz + cz
+            assert np.array_equal(ref[c], np.sort(iod[ist[k]:ist[k + 1]]))
+        # the linked lists of the former grain kernels hold the same members
+        head, nxt = _old_grain_kernels(x, lo, inv_h, ncell)
+        for c in range(int(np.prod(ncell))):
+            cx, cy, cz = c % nx, (c // nx) % ny, c // (nx * ny)
+            members, j = [], head[(cx * ny + cy) * nz + cz]
+            while j >= 0:
+                members.append(j)
+                j = nxt[j]
+            assert np.array_equal(ref[c], np.sort(np.array(members, dtype=np.int64)))
         out["checked"] = True
     return out
 
