@@ -53,7 +53,7 @@ from dolfinx import fem, la, mesh
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from vansfem.ibm.fractional import SUBPROBLEMS, ReducedKrylovSolver, fractional_options
+from vansfem.ibm.fractional import SUBPROBLEMS, P2NodalForcing, ReducedKrylovSolver, fractional_options
 from vansfem.ibm.indicator import GrainIndicator, InterfaceModel
 from vansfem.vans import forms
 from vansfem.vans.nullspace import rigid_body_modes
@@ -103,6 +103,14 @@ class IBMFlow:
         pressure_update: fractional: "rotational" (pⁿ⁺¹ = pⁿ + φ − 2η Π∇·ũ) or "standard" (pⁿ + φ).
         convection: fractional with inertia: "implicit" (Oseen, as the monolithic step) or "explicit"
             (extrapolated, on the right-hand side: a symmetric velocity operator).
+        forcing: "penalty" (the implicit Brinkman penalty (ρ/τ)(m_h − α_h u), default) or "direct"
+            (fractional only: the direct forcing f = (ρc₀/Δt)(m2 − α2 ũ*) evaluated on the predicted
+            velocity, nodal on the P2 dofs, docs/ibm.md §3 "Direct forcing"; τ is then unused).
+        forcing_iterations: direct forcing: the number k ≥ 1 of forced velocity solves after the
+            prediction (k > 1: the multidirect forcing of Breugem 2012).
+        forcing_blend: direct forcing: end the step with one more forcing pass applied pointwise,
+            ũ ← ũ + Δt Δf/(ρc₀) = (1 − α2) ũ + m2 (Uhlmann's update without a re-solve: ũ = U exactly
+            where α2 = 1, the balance stays exact, the viscous term sees the ũ before the pass).
     """
 
     def __init__(self, msh: mesh.Mesh, rho: float, eta: float, interface: InterfaceModel, dt: float,
@@ -110,7 +118,8 @@ class IBMFlow:
                  gravity=None, pressure_gradient=None, inertia: bool = True, bdf: int = 2,
                  penalty_time: float | None = None, combine: str = "sum",
                  petsc_options: dict | None = None, prefix: str = "ibm_", scheme: str = "monolithic",
-                 pressure_update: str = "rotational", convection: str = "implicit") -> None:
+                 pressure_update: str = "rotational", convection: str = "implicit",
+                 forcing: str = "penalty", forcing_iterations: int = 1, forcing_blend: bool = False) -> None:
         if scheme not in ("monolithic", "fractional"):
             raise ValueError(f"scheme = {scheme!r} is out of range: allowed 'monolithic' or 'fractional'")
         if pressure_update not in ("rotational", "standard"):
@@ -120,6 +129,16 @@ class IBMFlow:
                                                           and scheme != "fractional"):
             raise ValueError(f"convection = {convection!r} is out of range: allowed 'implicit', or "
                              "'explicit' with scheme='fractional'")
+        if forcing not in ("penalty", "direct") or (forcing == "direct" and scheme != "fractional"):
+            raise ValueError(f"forcing = {forcing!r} is out of range: allowed 'penalty', or 'direct' with "
+                             "scheme='fractional'")
+        if (isinstance(forcing_iterations, bool) or int(forcing_iterations) != forcing_iterations
+                or forcing_iterations < 1):
+            raise ValueError(f"forcing_iterations = {forcing_iterations!r} is out of range: allowed "
+                             "integers >= 1")
+        self.forcing = forcing
+        self.forcing_iterations = int(forcing_iterations)
+        self.forcing_blend = bool(forcing_blend)
         self.scheme = scheme
         self.pressure_update = pressure_update
         self.convection = convection
@@ -323,9 +342,10 @@ class IBMFlow:
 
         self._a0, self._a1, self._a2 = const(1.0), const(-1.0), const(0.0)
         self._e0, self._e1 = const(1.0), const(0.0)
+        self._G_const = const(tuple(G))
         return forms.VANSCoefficients(
             rho=self.rho, eta=self.eta, g=const(tuple(g)), eps=1.0, eps_n=1.0, eps_nm1=1.0,
-            beta=self._lam * self.alpha, vp=ufl.zero(gdim), f=self._lam * self.momentum + const(tuple(G)),
+            beta=self._lam * self.alpha, vp=ufl.zero(gdim), f=self._lam * self.momentum + self._G_const,
             u_n=self.u_n, u_nm1=self.u_nm1, inv_dt=1.0 / self.dt, a0=self._a0, a1=self._a1, a2=self._a2,
             e0=self._e0, e1=self._e1, viscosity=_pure_fluid)
 
@@ -367,6 +387,7 @@ class IBMFlow:
             bcs_p.append(fem.dirichletbc(PETSc.ScalarType(0.0), dofs_p, Q))
         cV = PeriodicConstraint(V, self.lower, self.upper, self.periodic) if any(self.periodic) else None
         cQ = PeriodicConstraint(Q, self.lower, self.upper, self.periodic) if any(self.periodic) else None
+        self._bcs_p, self._cQ = bcs_p, cQ
 
         self._ut = fem.Function(V, name="u_tilde")       # ũ^{n+1}, the field the penalty acts on
         self._p = fem.Function(Q, name="p")              # p^{n+1}
@@ -388,8 +409,10 @@ class IBMFlow:
         self._chi = 2.0 * self.eta if self.pressure_update == "rotational" else 0.0
 
         u, v = ufl.TrialFunction(V), ufl.TestFunction(V)
-        ph, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
         c, dx = self.coefficients, self._dx
+        if self.forcing == "direct":
+            self._setup_direct(u, v, opts, bcs_v, cV, prefix, explicit)
+            return
         # the velocity step is the monolithic momentum equation with the pressure lagged (p = p*); its
         # operator A_v = (ρ a0/Δt) M + K (assembled once) + the penalty and convection (reassembled each
         # step) takes each term from the same VANS residual
@@ -408,22 +431,72 @@ class IBMFlow:
         # with the penalty the only varying part, it is integrated over the cells where α > 0 only
         self._penalty_cells: np.ndarray | None = np.zeros(0, np.int32) if not (
             self.inertia and not explicit) else None
-        a_p = ufl.inner(ufl.grad(ph), ufl.grad(q)) * ufl.dx
-        L_p = -(self.rho / self.dt) * self._a0 * ufl.div(self._ut) * q * ufl.dx
-        a_d = ph * q * ufl.dx
-        L_d = ufl.div(self._ut) * q * ufl.dx
         self._frac = {
             "velocity": ReducedKrylovSolver(fem.form(a_v), fem.form(L_v), cV, bcs_v, opts["velocity"],
                                             prefix + "velocity_",
                                             near_nullspace=rigid_body_modes(V, orthonormal=False),
                                             block_size=gdim, fixed=[fem.form(m_v), fem.form(k_v)]),
-            "pressure": ReducedKrylovSolver(fem.form(a_p), fem.form(L_p), cQ, bcs_p, opts["pressure"],
-                                            prefix + "pressure_", constant_nullspace=not self._has_traction),
         }
+        self._setup_projection(opts, bcs_p, cQ, prefix)
+
+    def _setup_projection(self, opts: dict, bcs_p: list, cQ, prefix: str) -> None:
+        """The increment (P1 Laplacian) and divergence-projection (P1 mass) solvers, both constant."""
+        Q = self.Q
+        ph, q = ufl.TrialFunction(Q), ufl.TestFunction(Q)
+        a_p = ufl.inner(ufl.grad(ph), ufl.grad(q)) * ufl.dx
+        L_p = -(self.rho / self.dt) * self._a0 * ufl.div(self._ut) * q * ufl.dx
+        a_d = ph * q * ufl.dx
+        L_d = ufl.div(self._ut) * q * ufl.dx
+        self._frac["pressure"] = ReducedKrylovSolver(fem.form(a_p), fem.form(L_p), cQ, bcs_p,
+                                                     opts["pressure"], prefix + "pressure_",
+                                                     constant_nullspace=not self._has_traction)
         if self._chi > 0:
             self._frac["divergence"] = ReducedKrylovSolver(fem.form(a_d), fem.form(L_d), cQ, [],
                                                            opts["divergence"], prefix + "divergence_")
         self._write_state()
+
+    def _setup_direct(self, u, v, opts: dict, bcs_v: list, cV, prefix: str, explicit: bool) -> None:
+        """The velocity step of the direct forcing: no penalty in the operator, f_h as a source.
+
+        Operator (ρc₀/Δt) M + K [+ Oseen convection]: with explicit (or no) convection it is constant —
+        M and K are assembled once, the reduced matrix changes only with c₀ (BDF1 → BDF2, once), so the
+        GAMG set-up is made once per run; with the Oseen term it is reassembled once per step and shared
+        by the prediction and the k forced solves.
+        """
+        V, gdim, dx = self.V, self.gdim, self._dx
+        self._fd = fem.Function(V, name="f_direct")      # f_h, nodal on the P2 dofs [N/m³]
+        # the VANS coefficients with β = 0 (no implicit drag) and f = f_h + G
+        c = dataclasses.replace(self.coefficients, beta=0.0, f=self._fd + self._G_const)
+        self.coefficients_direct = c
+        m_v = self._vans_term(u, v, dx, rho=1.0, inv_dt=1.0, a0=1.0, eta=0.0, beta=0.0)
+        k_v = self._vans_term(u, v, dx, rho=0.0, beta=0.0)
+        F_v = forms.momentum_residual("A", "none", c, u, self._p_star, v, dx, self._pressure_boundaries)
+        if explicit:
+            u_adv = forms.extrapolated_velocity(c)
+            F_v += forms.conservative_convection(c, u_adv, v, dx, advecting=u_adv)
+        L_v = ufl.rhs(F_v)
+        self._direct_constant = not (self.inertia and not explicit)
+        if self._direct_constant:
+            a_v, fixed = k_v, [fem.form(m_v)]
+        else:
+            a_v, fixed = forms.conservative_convection(c, u, v, dx), [fem.form(m_v), fem.form(k_v)]
+        self._penalty_cells = None
+        self._nodal = P2NodalForcing(V, self.S1)
+        n2 = self._nodal.n2
+        self._alpha2 = np.zeros(n2)
+        self._m2 = np.zeros((n2, gdim))
+        self._forcing_sum = np.zeros((n2, gdim))          # s = Σ_k ũ^k of the last step
+        self._forcing_count = 0
+        self._forcing_c0 = 1.0
+        self.slip_history: list[float] = []
+        self._frac = {
+            "velocity": ReducedKrylovSolver(fem.form(a_v), fem.form(L_v), cV, bcs_v, opts["velocity"],
+                                            prefix + "velocity_",
+                                            near_nullspace=rigid_body_modes(V, orthonormal=False),
+                                            block_size=gdim, fixed=fixed),
+        }
+        self._velocity_assemblies = 0
+        self._setup_projection(opts, self._bcs_p, self._cQ, prefix)
 
     def _write_state(self) -> None:
         """Copy ũ and p of the fractional scheme into the mixed w that the diagnostics read."""
@@ -436,10 +509,13 @@ class IBMFlow:
         # the BDF history in terms of u^k = ũ^k − Δt/(ρ c0^k) ∇φ^k moves the φ^k into the pressure
         self._p_star.x.array[:] = self._p.x.array + (c1 / c0_n) * phi_n + (c2 / c0_nm1) * phi_nm1
         s = self._frac
-        if self._penalty_cells is not None:
-            self._restrict_penalty()
-        it = {"velocity": s["velocity"].solve(self._ut, reassemble_matrix=True,
-                                              scales=(self.rho * c0 / self.dt, 1.0))}
+        if self.forcing == "direct":
+            it = self._velocity_direct(c0)
+        else:
+            if self._penalty_cells is not None:
+                self._restrict_penalty()
+            it = {"velocity": s["velocity"].solve(self._ut, reassemble_matrix=True,
+                                                  scales=(self.rho * c0 / self.dt, 1.0))}
         # projection: ∫ ∇φ·∇q = −(ρ c0/Δt) ∫ (∇·ũ) q, u^{n+1} = ũ − Δt/(ρ c0) ∇φ is solenoidal
         it["pressure"] = s["pressure"].solve(self._phi)
         p_new = self._p.x.array + self._phi.x.array
@@ -454,6 +530,56 @@ class IBMFlow:
         self.u_nm1.x.array[:] = self.u_n.x.array
         self.u_n.x.array[:] = self._ut.x.array
         self._write_state()
+
+    def _velocity_direct(self, c0: float) -> dict[str, int]:
+        """Prediction ũ* without forcing, then k forced solves with the accumulated direct forcing.
+
+        f¹ = (ρc₀/Δt)(m2 − α2 ũ*) makes ũ = ũ* + Δt f/(ρc₀) equal to the rigid motion where α2 = 1
+        (Uhlmann 2005, with the BDF's c₀: Δt/c₀ is the step of ũ); solving the velocity step with f as a
+        source spreads it through M and K, and each further pass adds (ρc₀/Δt)(m2 − α2 ũ^k) to f and
+        re-solves (multidirect forcing, Breugem 2012, §2.3): f^k = (ρc₀/Δt)(k m2 − α2 Σ_{l<k} ũ^l).
+        """
+        sv = self._frac["velocity"]
+        scales = (self.rho * c0 / self.dt,) if self._direct_constant else (self.rho * c0 / self.dt, 1.0)
+        reassemble = (not self._direct_constant) or sv.Ar is None or list(scales) != sv.scales
+        if reassemble:
+            sv.assemble_matrix(scales)
+            self._velocity_assemblies += 1
+        lam = self.rho * c0 / self.dt
+        gdim = self.gdim
+        self._fd.x.array[:] = 0.0
+        its = [sv.solve(self._ut)]
+        ssum = np.zeros_like(self._forcing_sum)
+        for k in range(1, self.forcing_iterations + 1):
+            ssum += self._ut.x.array.reshape(-1, gdim)
+            self._fd.x.array[:] = (lam * (k * self._m2 - self._alpha2[:, None] * ssum)).reshape(-1)
+            its.append(sv.solve(self._ut))
+        count = self.forcing_iterations
+        if self.forcing_blend:
+            # one more pass, pointwise: Δf = λ(m2 − α2 ũ), ũ += Δt Δf/(ρc₀) (its ∫ is Δt ∫Δf_h/(ρc₀) exactly)
+            u = self._ut.x.array.reshape(-1, gdim)
+            ssum += u
+            count += 1
+            u[:] = u + self._m2 - self._alpha2[:, None] * u
+            self._fd.x.array[:] = (lam * (count * self._m2 - self._alpha2[:, None] * ssum)).reshape(-1)
+        self._forcing_sum, self._forcing_count, self._forcing_c0 = ssum, count, c0
+        self.slip_history.append(self.interior_slip())
+        return {"velocity": int(sum(its)), "velocity_solves": len(its)}
+
+    def interior_slip(self) -> float:
+        """Direct forcing: max |ũ − U| over the P2 nodes with α2 = 1, over the largest |U| there [-].
+
+        U = m2 is the rigid velocity at the node; 0 when no node has α2 = 1 or U = 0 there.
+        """
+        if self.forcing != "direct":
+            raise ValueError("interior_slip is defined for forcing = 'direct' only")
+        n = self._nodal.n2_owned
+        inside = self._alpha2[:n] >= 1.0 - 1e-12
+        u = self._ut.x.array.reshape(-1, self.gdim)[:n][inside]
+        U = self._m2[:n][inside]
+        err = self.comm.allreduce(float(np.max(np.linalg.norm(u - U, axis=1), initial=0.0)), op=MPI.MAX)
+        ref = self.comm.allreduce(float(np.max(np.linalg.norm(U, axis=1), initial=0.0)), op=MPI.MAX)
+        return err / ref if ref > 0 else 0.0
 
     def _restrict_penalty(self) -> None:
         """Integrate the penalty over the owned cells with α > 0 at a vertex (a new form if they changed)."""
@@ -540,6 +666,10 @@ class IBMFlow:
         self.alpha.x.array[:] = ind.alpha
         mom = (ind.alpha[:, None] * ind.velocity)[:, : self.gdim]
         self.momentum.x.array[:] = mom.reshape(-1)
+        if self.forcing == "direct":
+            # α2 = I₂(α_h), m2 = I₂(m_h): the penalty's P1 fields at the P2 nodes
+            self._alpha2 = self._nodal.interpolate(ind.alpha)
+            self._m2 = self._nodal.interpolate(mom)
         self.x_grains = x3.copy()
         self._v_grains = v3
         self._o_grains = o3
@@ -599,6 +729,8 @@ class IBMFlow:
 
     def forcing_total(self) -> np.ndarray:
         """∫ f dV [N] (per unit depth in 2D), the force of the immersed forcing on the fluid, (gdim,)."""
+        if self.forcing == "direct":
+            return self._nodal.integral(self._fd.x.array.reshape(-1, self.gdim), self.comm)
         uh = self.w.sub(0)
         f = self._lam * (self.momentum - self.alpha * uh)
         return np.array([self.comm.allreduce(fem.assemble_scalar(fem.form(f[i] * ufl.dx)), op=MPI.SUM)
@@ -632,8 +764,23 @@ class IBMFlow:
         lam = self.rho / self.tau
         n = self.x_grains.shape[0]
         out = [np.zeros((n, 3)) for _ in range(4)]
-        np.add.at(out[0], e_g, a[:, None] * lam * (M[:, None] * Vj - g3))
-        np.add.at(out[1], e_g, a[:, None] * lam * (np.cross(rm, Vj) - rxu))
+        if self.forcing == "direct":
+            # f_j = (ρc₀/Δt)(k I₂(a_j V_j) − I₂(a_j) s), s = Σ_l ũ^l: the vertex sums with g'_v, k'_v of s
+            lam_d, kf = self.rho * self._forcing_c0 / self.dt, float(self._forcing_count)
+            gs, ks = self._nodal.vertex_moments(self._forcing_sum)
+            gs3 = np.zeros((e_p.shape[0], 3))
+            gs3[:, :gdim] = gs[e_p]
+            if gdim == 3:
+                ks3 = ks[e_p]
+            else:
+                ks3 = np.zeros((e_p.shape[0], 3))
+                ks3[:, 2] = ks[e_p, 0]
+            rxs = ks3 - np.cross(centres, gs3)
+            np.add.at(out[0], e_g, a[:, None] * lam_d * (kf * M[:, None] * Vj - gs3))
+            np.add.at(out[1], e_g, a[:, None] * lam_d * (kf * np.cross(rm, Vj) - rxs))
+        else:
+            np.add.at(out[0], e_g, a[:, None] * lam * (M[:, None] * Vj - g3))
+            np.add.at(out[1], e_g, a[:, None] * lam * (np.cross(rm, Vj) - rxu))
         np.add.at(out[2], e_g, a[:, None] * g3)
         np.add.at(out[3], e_g, a[:, None] * rxu)
         return tuple(self.comm.allreduce(o, op=MPI.SUM) for o in out)
@@ -675,6 +822,9 @@ class IBMFlow:
         the last `set_grains`. Returns a dict with beta (N,), u (N, 3), gamma (N,), omega (N, 3),
         v_used, omega_used.
         """
+        if self.forcing == "direct":
+            raise ValueError("penalty_drag is defined for forcing = 'penalty' only (the direct forcing is "
+                             "explicit in the grain velocity)")
         _, _, Iu, Iru = self._grain_integrals()
         V = np.maximum(self._vol_alpha, 1e-300)
         jj = np.maximum(self._j_alpha, 1e-300)

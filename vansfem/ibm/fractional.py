@@ -22,15 +22,18 @@ from __future__ import annotations
 import time
 from typing import Any
 
+import basix
 import dolfinx_solver  # noqa: F401  (must precede dolfinx/petsc4py)
-from dolfinx import fem
+import numpy as np
+import ufl
+from dolfinx import fem, la
 from mpi4py import MPI
 from petsc4py import PETSc
 
 from vansfem.vans.nullspace import orthonormalise, rigid_body_modes
 from vansfem.vans.periodic import PeriodicConstraint, expand_solution, reduce_rhs, reduced_vectors
 
-__all__ = ["SUBPROBLEMS", "ReducedKrylovSolver", "fractional_options", "rigid_body_modes"]
+__all__ = ["SUBPROBLEMS", "P2NodalForcing", "ReducedKrylovSolver", "fractional_options", "rigid_body_modes"]
 
 SUBPROBLEMS = ("velocity", "pressure", "divergence")
 
@@ -262,3 +265,103 @@ class ReducedKrylovSolver:
             objs.append(self.Ar)
         for obj in objs:
             obj.destroy()
+
+
+class P2NodalForcing:
+    """The direct forcing's representation on the P2 velocity nodes, and its exact reduction to P1 vertices.
+
+    The forcing is nodal on the P2 velocity dofs, f_h = Σ_i f_i φ_i (φ_i the P2 basis), entering the
+    velocity step as the source ∫ f_h·v. Its indicator is the P2 interpolant of the P1 interpolant of
+    α, α2 = I₂(α_h), and its target the same of m_h = I_h(α ū), m2 = I₂(m_h) — the fields the penalty
+    uses, read at the P2 nodes: on a simplex I₂ is exact for P1, φ_v^{P1} = Σ_i w_iv φ_i with
+    w_iv = φ_v^{P1}(x_i). Hence, with m_i = ∫ φ_i dV and X_i = ∫ φ_i x dV,
+
+        Σ_i w_iv m_i = M_v = ∫ φ_v^{P1} dV,     Σ_i w_iv X_i = ∫ φ_v^{P1} x dV,
+
+    so the integrals ∫ f_j and ∫ r × f_j of the grain-wise forcing f_j = (I₂(a_j V_j) − I₂(a_j) s)
+    (s a P2 field) reduce exactly to P1 vertex sums with the vertex moments g'_v = Σ_i w_iv m_i s_i and
+    k'_v = Σ_i w_iv X_i × s_i — the sums `IBMFlow` already uses for the penalty (docs/ibm.md §3).
+
+    Args:
+        V: the collapsed P2 vector velocity space.
+        S1: the scalar P1 space of α (its node numbering is that of the vector P1 space).
+    """
+
+    def __init__(self, V: fem.FunctionSpace, S1: fem.FunctionSpace) -> None:
+
+        msh = V.mesh
+        self.gdim = msh.geometry.dim
+        tdim = msh.topology.dim
+        n_cells = msh.topology.index_map(tdim).num_ghosts + msh.topology.index_map(tdim).size_local
+        d2 = V.dofmap.list[:n_cells]
+        d1 = S1.dofmap.list[:n_cells]
+        # P1 basis at the P2 reference nodes (both are basix Lagrange with the same cell ordering)
+        cell = msh.basix_cell()
+        e1 = basix.create_element(basix.ElementFamily.P, cell, 1)
+        e2 = basix.create_element(basix.ElementFamily.P, cell, 2)
+        w = e1.tabulate(0, e2.points)[0]                             # (n2_cell, n1_cell)
+        i = np.repeat(d2, d1.shape[1], axis=1).reshape(-1)
+        v = np.tile(d1, (1, d2.shape[1])).reshape(-1)
+        ww = np.tile(w.reshape(-1), d2.shape[0])
+        keep = np.abs(ww) > 1e-12
+        i, v, ww = i[keep], v[keep], ww[keep]
+        n1 = S1.dofmap.index_map.size_local + S1.dofmap.index_map.num_ghosts
+        _, first = np.unique(i.astype(np.int64) * n1 + v, return_index=True)
+        self.i, self.v, self.w = i[first], v[first], ww[first]
+        self.n2 = V.dofmap.index_map.size_local + V.dofmap.index_map.num_ghosts
+        self.n1 = n1
+        self.n2_owned = V.dofmap.index_map.size_local
+        self.V1 = fem.functionspace(msh, ("Lagrange", 1, (self.gdim,)))
+        self._tmp = fem.Function(self.V1)
+        self._tmp_s = fem.Function(S1)
+        # m_i = ∫ φ_i dV and X_i = ∫ φ_i x dV, per P2 node
+        vt = ufl.TestFunction(V)
+        x = ufl.SpatialCoordinate(msh)
+        mvec = self._assemble(fem.form(sum(vt[k] for k in range(self.gdim)) * ufl.dx)).reshape(-1, self.gdim)
+        self.m = mvec[:, 0].copy()
+        self.X = self._assemble(fem.form(ufl.inner(x, vt) * ufl.dx)).reshape(-1, self.gdim)
+
+    @staticmethod
+    def _assemble(form):
+
+        b = fem.assemble_vector(form)
+        b.scatter_reverse(la.InsertMode.add)
+        b.scatter_forward()
+        return b.array.copy()
+
+    def interpolate(self, vertex_values):
+        """I₂ of P1 nodal values (n1,) or (n1, k): the values at all local P2 nodes, (n2,) or (n2, k)."""
+        a = np.asarray(vertex_values)
+        out = np.zeros((self.n2,) + a.shape[1:])
+        wv = self.w.reshape((-1,) + (1,) * (a.ndim - 1))
+        np.add.at(out, self.i, wv * a[self.v])
+        return out
+
+    def vertex_moments(self, s):
+        """(g'_v, k'_v) of a P2 nodal field s (n2, gdim): g' (n1, gdim), k' (n1, 3) in 3D or (n1, 1) in 2D.
+
+        Contributions of owned P2 nodes only, summed into the owning ranks of the vertices.
+        """
+        own = self.i < self.n2_owned
+        i, v, w = self.i[own], self.v[own], self.w[own]
+        g = np.zeros((self.n1, self.gdim))
+        np.add.at(g, v, (w * self.m[i])[:, None] * s[i])
+        X = self.X[i]
+        if self.gdim == 3:
+            k = np.zeros((self.n1, 3))
+            np.add.at(k, v, w[:, None] * np.cross(X, s[i]))
+        else:
+            k = np.zeros((self.n1, 1))
+            np.add.at(k[:, 0], v, w * (X[:, 0] * s[i, 1] - X[:, 1] * s[i, 0]))
+        out = []
+        for arr, f in ((g, self._tmp), (k, self._tmp if self.gdim == 3 else self._tmp_s)):
+            f.x.array[:] = arr.reshape(-1)
+            f.x.scatter_reverse(la.InsertMode.add)
+            f.x.scatter_forward()
+            out.append(f.x.array.copy().reshape(arr.shape))
+        return out[0], out[1]
+
+    def integral(self, f, comm):
+        """∫ f_h dV = Σ_i m_i f_i over the owned nodes, (gdim,)."""
+        n = self.n2_owned
+        return comm.allreduce(np.sum(self.m[:n, None] * f[:n], axis=0), op=MPI.SUM)
