@@ -136,24 +136,33 @@ def compare(d_over_dx: float = 20.0, penalty_number: float = 10.0, steps: int = 
     ref = SANGANI_ACRIVOS_SQUARE[0.2]
     out = {"d_over_dx": 2 * radius / h, "dt": dt, "penalty_number": penalty_number, "steps": steps,
            "reference": ref}
-    for forcing in ("penalty", "direct"):
+    for name, forcing, k_it, blend in (("penalty", "penalty", 1, False), ("direct_k1", "direct", 1, False),
+                                       (f"direct_k{iterations}", "direct", iterations, False),
+                                       ("direct_k1_blend", "direct", 1, True)):
         fl = IBMFlow(msh, 1.0, 1.0, InterfaceModel.ro(h), dt, lower=[0, 0], upper=[1, 1],
                      periodic=(True, True), pressure_gradient=[1.0, 0.0], inertia=False, bdf=2,
-                     scheme="fractional", forcing=forcing, forcing_iterations=iterations,
-                     prefix=f"dcmp{forcing[0]}_")
+                     scheme="fractional", forcing=forcing, forcing_iterations=k_it, forcing_blend=blend,
+                     prefix=f"dcmp{name}_")
         fl.set_grains(np.array([[0.5, 0.5]]), np.array([radius]))
         t0 = time.perf_counter()
         hist = []
         for _ in range(steps):
             fl.step()
-            U = float(fl.mean_velocity()[0])
-            hist.append(U)
+            hist.append(float(fl.mean_velocity()[0]))
         sec = time.perf_counter() - t0
+        U = hist[-1]
         F = float(fl.hydrodynamic_forces(include_rate=False)[0][0, 0])
-        # steady: F = G|Ω| = 1 (the balance), so F/(ηU) = 1/U
-        out[forcing] = {"K": 1.0 / U, "error": (1.0 / U) / ref - 1, "F": F,
-                        "U_change_last": abs(hist[-1] - hist[-2]) / abs(hist[-1]), "seconds": sec,
-                        "slip": fl.interior_slip() if forcing == "direct" else None}
+        # the fixed grain's interior: max |ũ| at the α2 = 1 nodes (direct) relative to the mean velocity
+        inner = None
+        if forcing == "direct":
+            nn = fl._nodal.n2_owned
+            ins = fl._alpha2[:nn] >= 1 - 1e-12
+            um = float(np.max(np.linalg.norm(fl._ut.x.array.reshape(-1, 2)[:nn][ins], axis=1), initial=0.0))
+            inner = comm.allreduce(um, op=MPI.MAX) / U
+        # steady: F = G|Ω| = 1 (the balance), F/(ηU) from the drag on the grain
+        out[name] = {"K": F / U, "error": (F / U) / ref - 1, "F": F,
+                     "U_change_last": abs(hist[-1] - hist[-2]) / abs(hist[-1]), "seconds": sec,
+                     "interior_u": inner}
     return out
 
 

@@ -59,7 +59,8 @@ class IBMDEMCoupling:
     def step(self) -> None:
         """Advance one fluid step (and `substeps` DEM steps)."""
         s = self.sim.state
-        if self.steps == 0:
+        if self.steps == 0 or self.flow.forcing == "direct":
+            # direct forcing: F_j, T_j are explicit in the grain velocity (Uhlmann 2005), no stiff split
             self.sim.set_external(force=self.force, torque=self.torque)
             beta = None
         else:

@@ -1,0 +1,136 @@
+"""IBMFlow(scheme="fractional", forcing="direct"): the direct forcing evaluated on the predicted velocity.
+
+References:
+- Uhlmann, J. Comput. Phys. 209, 448 (2005): the direct forcing f = ρ(U − ũ*)/Δt computed from the
+  prediction makes the forced velocity equal the rigid motion U where α = 1, whatever Δt (here with the
+  BDF's c₀: f = (ρc₀/Δt) α (U − ũ*), and ũ ← (1 − α)ũ + αU when applied pointwise, the seed's
+  αu_p + (1 − α)u_f);
+- Breugem, J. Comput. Phys. 231, 4469 (2012): multidirect forcing, the slip decreases with the number
+  of forcing iterations;
+- discrete momentum conservation on a periodic box: the velocity step tested with a constant gives
+  ρ d/dt ∫ ũ = ∫ f_h (conservative convection, ∫∇p* = 0), and Σ_j ∫ f_j = ∫ f_h exactly;
+- the decaying Taylor–Green vortex (Taylor & Green 1937), an exact Navier–Stokes solution: BDF2 +
+  rotational pressure correction is second order (Guermond, Minev & Shen 2006, §3.4), with the direct
+  forcing switched on and no grain the scheme must be unchanged;
+- plane Couette flow u = U y e_x, exact in P2.
+"""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+HERE = Path(__file__).parent
+
+pytestmark = [pytest.mark.fluid]
+
+
+def _run(run_mpi, n_ranks, *which):
+    proc = run_mpi(HERE / "direct_cases.py", *which, n=n_ranks, timeout=900)
+    line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
+    return json.loads(line[len("RESULT "):])
+
+
+CASES = ("transient", "transient_implicit", "transient_blend", "couette")
+
+
+@pytest.fixture(scope="module")
+def direct1(run_mpi):
+    return _run(run_mpi, 1, *CASES, "taylor_green")
+
+
+@pytest.fixture(scope="module")
+def direct2(run_mpi):
+    return _run(run_mpi, 2, *CASES)
+
+
+def _all_runs(res):
+    for case in ("transient", "transient_implicit", "transient_blend"):
+        for k, steps in res[case].items():
+            yield f"{case}/{k}", steps
+
+
+def test_direct_momentum_balance_to_roundoff(direct1):
+    for name, steps in _all_runs(direct1):
+        for k, s in enumerate(steps):
+            scale = max(abs(np.array(s["dPdt"])).max(), 1e-30)
+            # ΣF_j without the rate term = −ρ d/dt ∫ ũ, ∫ f_h = ρ d/dt ∫ ũ (Krylov rtol 1e-10)
+            assert np.allclose(s["F_no_rate"], -np.array(s["dPdt"]), atol=1e-9 * scale), (name, k)
+            assert np.allclose(s["forcing"], s["dPdt"], atol=1e-9 * scale), (name, k)
+        # the impulsively started grain is resisted (later steps: the force decays, and with k ≥ 3 it
+        # overshoots through zero at step 4, docs/ibm.md)
+        assert np.dot(steps[0]["F"], [0.3, 0.1]) < 0 and steps[0]["T"] < 0, name
+
+
+def test_direct_interior_slip(direct1):
+    # pointwise final pass: ũ = U exactly where α2 = 1 (to round-off of |U| ~ 0.3)
+    for s in direct1["transient_blend"]["1"]:
+        assert s["slip"] <= 1e-3 and s["slip"] < 1e-12
+    # re-solved forcing (Breugem's iterations): the slip falls with k, step by step. Measured at
+    # Λ = ρΔx²/(ηΔt) = 3.5: k = 1: 0.16 → 0.018 over 4 steps, k = 3: 0.045 → 0.015, k = 10: 0.009 → 0.003
+    tr = direct1["transient"]
+    for k_lo, k_hi in (("1", "3"), ("3", "10")):
+        assert tr[k_hi][0]["slip"] < 0.5 * tr[k_lo][0]["slip"], (k_lo, k_hi)
+    assert tr["10"][-1]["slip"] < 5e-3
+
+
+def test_direct_velocity_operator_is_assembled_once(direct1):
+    # explicit convection: (ρc₀/Δt)M + K is assembled at BDF1 and once more at BDF2, never again
+    for s in direct1["transient"]["3"]:
+        assert s["assemblies"] <= 2
+        assert s["iterations"]["velocity_solves"] == 4         # prediction + k = 3 forced solves
+    assert direct1["couette"]["assemblies"] == 2
+
+
+def test_direct_taylor_green_bdf2_is_second_order(direct1):
+    r = direct1["taylor_green"]
+    p2 = np.polyfit(np.log(r["dt"]), np.log(r["direct"]), 1)[0]
+    assert 1.8 < p2 < 2.3, p2
+    # no grain: the direct forcing is zero and the scheme is the penalty one's (α = 0), to solver tolerance
+    assert np.allclose(r["direct"], r["penalty"], rtol=1e-8)
+
+
+def test_direct_couette_flow_is_exact(direct1):
+    assert direct1["couette"]["rel_l2"] < 1e-8                   # u = U y lies in P2
+
+
+@pytest.mark.mpi
+def test_direct_two_ranks_equal_one_rank(direct1, direct2):
+    for (name, a_steps), (_, b_steps) in zip(_all_runs(direct1), _all_runs(direct2), strict=True):
+        for a, b in zip(a_steps, b_steps, strict=True):
+            assert np.allclose(a["F"], b["F"], rtol=1e-7, atol=1e-9), name
+            assert b["T"] == pytest.approx(a["T"], rel=1e-7), name
+            assert b["slip"] == pytest.approx(a["slip"], rel=1e-6, abs=1e-12), name
+    assert direct2["couette"]["rel_l2"] < 1e-8
+
+
+@pytest.mark.slow
+def test_direct_cylinder_array_drag(run_mpi):
+    # Sangani & Acrivos (1982) table 1, c = 0.2: F/(ηU) = 51.53. At d/Δx = 10, Δt_f = ρΔx²/η (Λ = 1) the
+    # penalty gives −47.8 % (docs/ibm.md §5); the direct forcing must do much better at the same Δt_f
+    r = _run(run_mpi, 1, 'compare:{"d_over_dx": 10, "penalty_number": 1, "steps": 200}')["compare"]
+    # penalty measured −47.8 %; direct k = 1: −23.7 %, k = 1 + pointwise pass: −11.3 %, k = 3: −1.6 %
+    assert abs(r["penalty"]["error"]) > 0.3
+    for name in ("direct_k1", "direct_k1_blend", "direct_k3"):
+        assert abs(r[name]["error"]) < 0.6 * abs(r["penalty"]["error"]), (name, r[name])
+        assert r[name]["U_change_last"] < 1e-5                   # steady
+    assert abs(r["direct_k3"]["error"]) < 0.05                   # the issue's 5 % at d/Δx = 10
+
+
+def test_direct_bad_input_is_rejected():
+    import dolfinx_solver  # noqa: F401
+    from dolfinx import mesh
+    from mpi4py import MPI
+
+    from vansfem.ibm.fluid import IBMFlow
+    from vansfem.ibm.indicator import InterfaceModel
+
+    msh = mesh.create_unit_square(MPI.COMM_SELF, 4, 4)
+    ok = {"rho": 1.0, "eta": 1.0, "interface": InterfaceModel.ro(0.1), "dt": 0.1}
+    with pytest.raises(ValueError, match="forcing"):
+        IBMFlow(msh, **ok, forcing="direct")                       # only with the fractional scheme
+    with pytest.raises(ValueError, match="forcing"):
+        IBMFlow(msh, **ok, scheme="fractional", forcing="immersed")
+    with pytest.raises(ValueError, match="forcing_iterations"):
+        IBMFlow(msh, **ok, scheme="fractional", forcing="direct", forcing_iterations=0)
