@@ -84,9 +84,8 @@ if args.vans:
         model="ibm", stokes=0.5, density_ratio=1.6, resolution=resolution, interface=args.interface,
         sigma_over_d=sigma_over_d, penalty_number=args.penalty_number))
     psi = probe.si()
-    bound = COUPLING_STABILITY * relaxation_time(psi["rho_p"], psi["d"], psi["eta"], PHI_DENSE, 1.0) / psi[
-        "time_unit"]
-    fluid_step = min(psi["dt_fluid"] / psi["time_unit"], 0.9 * bound)
+    bound = COUPLING_STABILITY * relaxation_time(psi.rho_p, psi.d, psi.eta, PHI_DENSE, 1.0) / psi.time_unit
+    fluid_step = min(psi.dt_fluid / psi.time_unit, 0.9 * bound)
 else:
     fluid = FluidParameters(model="ibm", stokes=0.5, density_ratio=1.6, inertia=True, resolution=resolution,
                             interface=args.interface, sigma_over_d=sigma_over_d,

@@ -56,8 +56,7 @@ length, depth = (12.0, 3.0) if args.quick else (16.0, 40.0)
 # (docs/coupling.md): ξ = 1 allows the seed-like 0.02 √(H_i/g), ξ = 3 needs about 0.0037.
 probe = Scene(fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6), time=TimeParameters())
 si = probe.si()
-bound = COUPLING_STABILITY * relaxation_time(si["rho_p"], si["d"], si["eta"], PHI_DENSE, args.xi) / si[
-    "time_unit"]
+bound = COUPLING_STABILITY * relaxation_time(si.rho_p, si.d, si.eta, PHI_DENSE, args.xi) / si.time_unit
 fluid_step = args.fluid_step if args.fluid_step is not None else min(0.02, 0.9 * bound)
 scene = Scene(
     name="immersed-collapse",

@@ -160,25 +160,25 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
     setup = collapse.prepare(scene, MPI.COMM_WORLD, log=lambda *a, **k: None)
     si = setup.si
     # the dry twin: same grains, contact law, time step and walls (the gate removed at t = 0)
-    gate = PlaneWall(name="gate", point=np.array([si["L_i"], 0.0, 0.0]), normal=np.array([-1.0, 0.0, 0.0]))
-    domain = Domain.box([0.0, 0.0, 0.0], [si["L_x"], si["L_y"], si["L_z"]], periodic=(False, False, True),
+    gate = PlaneWall(name="gate", point=np.array([si.L_i, 0.0, 0.0]), normal=np.array([-1.0, 0.0, 0.0]))
+    domain = Domain.box([0.0, 0.0, 0.0], [si.L_x, si.L_y, si.L_z], periodic=(False, False, True),
                         extra_walls=(gate,))
-    dry = Simulation(setup.column.state.copy(), setup.contact, domain, gravity=(0.0, -si["g"], 0.0),
+    dry = Simulation(setup.column.state.copy(), setup.contact, domain, gravity=(0.0, -si.g, 0.0),
                      dt=setup.sim.dt)
     # and a dry twin whose gravity is reduced by ρ_f/ρ_p (the buoyancy alone): how much a perturbation of
     # relative size 1e-6 grows by itself in this chaotic granular flow
-    domain2 = Domain.box([0.0, 0.0, 0.0], [si["L_x"], si["L_y"], si["L_z"]], periodic=(False, False, True),
+    domain2 = Domain.box([0.0, 0.0, 0.0], [si.L_x, si.L_y, si.L_z], periodic=(False, False, True),
                          extra_walls=(PlaneWall(name="gate", point=gate.point, normal=gate.normal),))
     twin = Simulation(setup.column.state.copy(), setup.contact, domain2,
-                      gravity=(0.0, -si["g"] * (1 - rho_f / 2500.0), 0.0), dt=setup.sim.dt)
+                      gravity=(0.0, -si.g * (1 - rho_f / 2500.0), 0.0), dt=setup.sim.dt)
     fluid = collapse.FluidHalf(setup, MPI.COMM_WORLD, None)
     fluid.initialise()
     for sim in (setup.sim, dry, twin):
         sim.remove_wall("gate")
-    d, lz = si["d"], si["L_z"]
+    d, lz = si.d, si.L_z
     x0 = front_position(dry.state.x, dry.state.radius, d, L_z=lz)
     history = []
-    n_steps = round(end_time * si["time_unit"] / si["dt_fluid"])
+    n_steps = round(end_time * si.time_unit / si.dt_fluid)
     for _ in range(n_steps):
         fluid.step()
         dry.step(fluid.n_sub)
@@ -186,7 +186,7 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
         xf_wet = front_position(setup.sim.state.x, setup.sim.state.radius, d, L_z=lz)
         xf_dry = front_position(dry.state.x, dry.state.radius, d, L_z=lz)
         xf_twin = front_position(twin.state.x, twin.state.radius, d, L_z=lz)
-        history.append((setup.sim.time / si["time_unit"], abs(xf_wet - xf_dry), abs(xf_twin - xf_dry),
+        history.append((setup.sim.time / si.time_unit, abs(xf_wet - xf_dry), abs(xf_twin - xf_dry),
                         xf_dry - x0))
     return {"history": np.array(history), "d": d}
 

@@ -51,8 +51,8 @@ def test_full_case_cost_arithmetic():
     c = ibm_cost(s, step_rate=1e-5, bytes_per_dof=1e3, end_time=2.0)
     assert c["cells"] == (960, 256, 100)
     # Λ = ρΔx²/(ητ) with τ = Δt_f: Δt_f = ρ (d/20)²/(100 η)
-    assert si["dt_fluid"] == pytest.approx(si["rho_f"] * (si["d"] / 20) ** 2 / (100 * si["eta"]), rel=1e-12)
-    assert c["steps_per_unit"] == pytest.approx(si["time_unit"] / si["dt_fluid"], rel=1e-12)
+    assert si.dt_fluid == pytest.approx(si.rho_f * (si.d / 20) ** 2 / (100 * si.eta), rel=1e-12)
+    assert c["steps_per_unit"] == pytest.approx(si.time_unit / si.dt_fluid, rel=1e-12)
     assert c["core_hours_per_unit"] == pytest.approx(c["steps_per_unit"] * 1e-5 * c["dofs"] / 3600, rel=1e-12)
     assert c["core_hours"] == pytest.approx(2 * c["core_hours_per_unit"], rel=1e-12)
     assert c["memory_GB"] == pytest.approx(c["dofs"] * 1e3 / 1e9, rel=1e-12)
@@ -84,8 +84,8 @@ def test_penalty_number_sets_the_fluid_step_and_check_prints_the_cost():
     s = _ibm(penalty_number=None)
     si = s.si()
     # without Λ, Δt_f = time.fluid_step √(H_i/g) and Λ follows from it
-    assert si["dt_fluid"] == pytest.approx(0.02 * math.sqrt(si["H_i"] / 9.81), rel=1e-12)
-    assert si["penalty_number"] == pytest.approx(si["rho_f"] * si["dx"] ** 2 / (si["eta"] * si["dt_fluid"]))
+    assert si.dt_fluid == pytest.approx(0.02 * math.sqrt(si.H_i / 9.81), rel=1e-12)
+    assert si.penalty_number == pytest.approx(si.rho_f * si.dx ** 2 / (si.eta * si.dt_fluid))
     cmd = [sys.executable, "-m", "vansfem.runs.cli", "check", str(ROOT / "scenes" / "ibm_full.toml")]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=ROOT, timeout=120)
     assert proc.returncode == 0, proc.stderr

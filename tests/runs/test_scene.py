@@ -28,11 +28,11 @@ def test_dimensionless_scene_maps_back_to_its_numbers():
     s = Scene(fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6))
     si = s.si()
     # ρ_f = ρ_p / r² and η from St: the SI values must reproduce St and r.
-    assert si["rho_f"] == pytest.approx(2500.0 / 1.6**2, rel=1e-14)
-    st = stokes_number(si["rho_p"], si["rho_f"], si["eta"], si["d"], si["g"])
+    assert si.rho_f == pytest.approx(2500.0 / 1.6**2, rel=1e-14)
+    st = stokes_number(si.rho_p, si.rho_f, si.eta, si.d, si.g)
     assert st == pytest.approx(0.5, rel=1e-12)
-    assert si["H_i"] == pytest.approx(0.5 * 16 * 150e-6, rel=1e-14)
-    assert si["time_unit"] == pytest.approx(math.sqrt(si["H_i"] / 9.81), rel=1e-14)
+    assert si.H_i == pytest.approx(0.5 * 16 * 150e-6, rel=1e-14)
+    assert si.time_unit == pytest.approx(math.sqrt(si.H_i / 9.81), rel=1e-14)
 
 
 def test_toml_round_trip(tmp_path):

@@ -12,7 +12,7 @@ Example (the dry collapse of a small column, a few seconds)::
 
     scene = Scene()  # the dry default; see `vansfem template` for the immersed one
     scene.validate()
-    print(scene.si()["d"])
+    print(scene.si().d)
 """
 
 from vansfem._lazy import lazy_exports

@@ -48,7 +48,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"vansfem: invalid scene {args.scene}: {err}", file=sys.stderr)
         return 2
     if args.command == "check":
-        for k, v in si.items():
+        for k, v in si.as_dict().items():
             print(f"{k:>10} = {v:.6g}")
         if scene.fluid.model == "ibm":
             from vansfem.runs.scene import ibm_cost

@@ -32,6 +32,7 @@ from dem.state import ParticleState
 from dem.walls import Domain, PlaneWall
 from vansfem.runs.progress import Progress
 from vansfem.runs.scene import PHI_DENSE, Scene
+from vansfem.runs.si import SIValues
 
 REUSE_TOLERANCE = 0.01
 """A grain keeps its projection weights while it stays within 0.01 d of where they were computed
@@ -52,15 +53,15 @@ def code_version() -> str:
         return "unknown"
 
 
-def contact_model(scene: Scene, si: dict[str, float]) -> ContactModel:
+def contact_model(scene: Scene, si: SIValues) -> ContactModel:
     """The contact law of a scene: k_n from the overlap under the column's (buoyant) weight.
 
     A contact carrying the weight of the column over one grain's footprint, F = Δρ φ_i g H_i d², overlaps
     by max_overlap·d: k_n = Δρ φ_i g H_i d / max_overlap (Δρ = ρ_p − ρ_f, ρ_p when dry).
     """
     c, p = scene.contact, scene.particles
-    drho = si["rho_p"] - si["rho_f"]
-    k_n = drho * p.solid_fraction * si["g"] * si["H_i"] * si["d"] / c.max_overlap
+    drho = si.rho_p - si.rho_f
+    k_n = drho * p.solid_fraction * si.g * si.H_i * si.d / c.max_overlap
     if c.law == "hertz":
         raise ValueError("contact.law = 'hertz' is not supported by scenes yet: allowed 'linear'")
     return ContactModel(law="linear", stiffness_normal=k_n, restitution=c.restitution,
@@ -72,7 +73,7 @@ class CollapseSetup:
     """The prepared pieces of a collapse run."""
 
     scene: Scene
-    si: dict[str, float]
+    si: SIValues
     contact: ContactModel
     column: Any
     sim: Simulation
@@ -89,25 +90,25 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True)
     spec = ColumnSpec(aspect_ratio=g.aspect_ratio, length=g.column_length, depth=g.depth,
                       phi=p.solid_fraction, diameter=p.diameter, density=p.density,
                       polydispersity=p.polydispersity, seed=p.seed,
-                      gravity=si["g"] * (1.0 - si["rho_f"] / si["rho_p"]))
+                      gravity=si.g * (1.0 - si.rho_f / si.rho_p))
     rank = 0 if comm is None else comm.rank
     column = prepare_column(spec, contact, cache=cache, progress=log) if rank == 0 else None
     if comm is not None and comm.size > 1:
         column = comm.bcast(column, root=0)
     log(f"column: N = {column.n_particles}, phi_i = {column.phi:.4f}, Z = {column.coordination:.2f}")
-    L_i, L_x, L_y, L_z = si["L_i"], si["L_x"], si["L_y"], si["L_z"]
+    L_i, L_x, L_y, L_z = si.L_i, si.L_x, si.L_y, si.L_z
     gate = PlaneWall(name="gate", point=np.array([L_i, 0.0, 0.0]), normal=np.array([-1.0, 0.0, 0.0]))
     domain = Domain.box([0.0, 0.0, 0.0], [L_x, L_y, L_z], periodic=(False, False, True),
                         extra_walls=(gate,))
     state = ParticleState.from_arrays(column.state.x, column.state.radius, column.state.density)
-    sim = Simulation(state, contact, domain, gravity=(0.0, -si["g"], 0.0),
+    sim = Simulation(state, contact, domain, gravity=(0.0, -si.g, 0.0),
                      dt_safety=scene.contact.dt_safety)
     n_sub = 1
     if scene.fluid.enabled:
         # the DEM step t_c/dt_safety, shortened so that N_sub steps fill one fluid step exactly
-        n_sub = max(1, math.ceil(si["dt_fluid"] / sim.dt - 1e-9))
-        sim.dt = si["dt_fluid"] / n_sub
-    geometry = CollapseGeometry(L_i=L_i, H_i=si["H_i"], d=si["d"], g=si["g"], L_x=L_x, L_z=L_z)
+        n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
+        sim.dt = si.dt_fluid / n_sub
+    geometry = CollapseGeometry(L_i=L_i, H_i=si.H_i, d=si.d, g=si.g, L_x=L_x, L_z=L_z)
     return CollapseSetup(scene, si, contact, column, sim, geometry, n_sub)
 
 
@@ -126,16 +127,16 @@ class FluidHalf:
         from vansfem.vans.solver import VANSSolver
 
         si, f = setup.si, setup.scene.fluid
-        d = si["d"]
+        d = si.d
         if f.dimension == "2d":
-            tm = collapse_box_2d(comm, si["L_x"], si["L_y"], f.cell_size * d)
-            gravity = (0.0, -si["g"])
+            tm = collapse_box_2d(comm, si.L_x, si.L_y, f.cell_size * d)
+            gravity = (0.0, -si.g)
             bcs = [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0)]
-            spanwise, periodic = si["L_z"], None
+            spanwise, periodic = si.L_z, None
         else:
-            tm = collapse_box_3d(comm, si["L_x"], si["L_y"], si["L_z"], f.cell_size * d,
+            tm = collapse_box_3d(comm, si.L_x, si.L_y, si.L_z, f.cell_size * d,
                                  f.cell_depth * d)
-            gravity = (0.0, -si["g"], 0.0)
+            gravity = (0.0, -si.g, 0.0)
             # the fluid is not periodic in z (no periodic constraint in the VANS solver yet): free slip
             bcs = [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0),
                    FreeSlip("back"), FreeSlip("front")]
@@ -144,7 +145,7 @@ class FluidHalf:
                      else ViscosityLaw("series", order=f.viscosity_order))
         # MUMPS with 100 % extra workspace: badly scaled saddle points (a vanishing fluid) need pivoting
         options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
-        self.solver = VANSSolver(tm, bcs, rho=si["rho_f"], eta=si["eta"], gravity=gravity,
+        self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
                                  model=f.model, convection="extrapolated" if f.inertia else "none",
                                  viscosity=viscosity, particle_element=("DG", 0), solver=options)
         # centroid rule for the Gaussian weights: DG0 cell averages converge at rate 2 with it and it is
@@ -156,12 +157,12 @@ class FluidHalf:
                                    phi_max=PHI_DENSE, warn=False)
         n_sub = setup.n_sub
         self.coupling = VANSDEMCoupling(setup.sim, self.solver, self.projector,
-                                        DragLaw("lacaze", xi=f.drag_exponent), rho_f=si["rho_f"],
-                                        eta=si["eta"], n_sub=n_sub,
+                                        DragLaw("lacaze", xi=f.drag_exponent), rho_f=si.rho_f,
+                                        eta=si.eta, n_sub=n_sub,
                                         reynolds_correction=f.reynolds_correction, deps_dt=f.deps_dt)
         self.n_sub = n_sub
         self.mesh = tm.mesh
-        self.volume = si["L_x"] * si["L_y"] * (si["L_z"] if f.dimension == "3d" else 1.0)
+        self.volume = si.L_x * si.L_y * (si.L_z if f.dimension == "3d" else 1.0)
         self.out = out
         self.si = si
         self._writer = None
@@ -173,7 +174,7 @@ class FluidHalf:
 
     def step(self) -> dict[str, Any]:
         """One fluid step Δt_f with its DEM sub-cycle."""
-        return self.coupling.step(self.si["dt_fluid"])
+        return self.coupling.step(self.si.dt_fluid)
 
     def write(self, t: float) -> None:
         """A VTX frame of u, p, p̃ and ε in ``fluid/`` (all ranks take part)."""
@@ -182,8 +183,8 @@ class FluidHalf:
         if self._writer is None:
             from vansfem.vans.io import VANSWriter
 
-            self._writer = VANSWriter(self.solver, self.out / "fluid", H_i=self.si["H_i"],
-                                      L_y=self.si["L_y"])
+            self._writer = VANSWriter(self.solver, self.out / "fluid", H_i=self.si.H_i,
+                                      L_y=self.si.L_y)
         self._writer.write(t)
 
     def snapshot(self, t_star: float) -> None:
@@ -193,7 +194,7 @@ class FluidHalf:
         s, si = self.solver, self.si
         n_own = s.Q.dofmap.index_map.size_local
         xy = s.Q.tabulate_dof_coordinates()[:n_own, :2]
-        pt = reduced_pressure(s.p.x.array[:n_own], si["rho_f"], si["g"], si["L_y"], si["H_i"], xy[:, 1])
+        pt = reduced_pressure(s.p.x.array[:n_own], si.rho_f, si.g, si.L_y, si.H_i, xy[:, 1])
         from dolfinx import fem
 
         Vq = fem.functionspace(self.mesh, ("Lagrange", 1, (self.mesh.geometry.dim,)))
@@ -262,13 +263,13 @@ def start_run(scene: Scene, out: str | Path | None, rank: int,
         folder.mkdir(parents=True, exist_ok=True)
         (folder / "scene.toml").write_text(scene.to_toml())
     si = scene.si()
-    log("scene " + scene.name + ": " + ", ".join(f"{k} = {v:.6g}" for k, v in si.items()))
+    log("scene " + scene.name + ": " + ", ".join(f"{k} = {v:.6g}" for k, v in si.as_dict().items()))
     if rank == 0:
-        (folder / "si.json").write_text(json.dumps(si, indent=2))
+        (folder / "si.json").write_text(json.dumps(si.as_dict(), indent=2))
     return folder, si, log
 
 
-def march(advance, record, rows: list[dict[str, float]], scene: Scene, si: dict[str, float], bar, sim,
+def march(advance, record, rows: list[dict[str, float]], scene: Scene, si: SIValues, bar, sim,
           log, max_steps: int | None = None) -> tuple[str, int]:
     """Advance and record until the collapse is at rest, ``time.end_time`` or ``max_steps`` fluid steps.
 
@@ -288,7 +289,7 @@ def march(advance, record, rows: list[dict[str, float]], scene: Scene, si: dict[
             t_star = row["t_star"]
             bar.update(t_star, sim.n_steps)
             back = [r for r in rows if r["t_star"] >= t_star - 1.0]
-            front_still = (max(r["X_f"] for r in back) - min(r["X_f"] for r in back)) < 0.1 * si["d"]
+            front_still = (max(r["X_f"] for r in back) - min(r["X_f"] for r in back)) < 0.1 * si.d
             if t_star >= 2.0 and front_still and row["ek_star"] < scene.time.rest_energy:
                 break
             if t_star >= scene.time.end_time:
@@ -307,12 +308,12 @@ def march(advance, record, rows: list[dict[str, float]], scene: Scene, si: dict[
     return status, n_fluid
 
 
-def collapse_series(rows: list[dict[str, float]], si: dict[str, float],
+def collapse_series(rows: list[dict[str, float]], si: SIValues,
                     t_unit: float) -> tuple[dict[str, np.ndarray], float, float]:
     """The recorded rows as arrays, the runout (X_f − L_i)/L_i and T95·√(g/H_i) at the end."""
     series = {k: np.array([r[k] for r in rows]) for k in rows[0]}
     runout = float(series["runout"][-1])
-    return series, runout, t95(series["t"], series["X_f"], si["L_i"]) / t_unit
+    return series, runout, t95(series["t"], series["X_f"], si.L_i) / t_unit
 
 
 def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool = True,
@@ -343,7 +344,7 @@ def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool 
     t_unit = geometry.time_unit
     fluid = FluidHalf(setup, comm, folder) if scene.fluid.enabled else None
     if fluid is not None:
-        log(f"fluid: {fluid.solver.num_dofs} dofs, dt_f = {si['dt_fluid']:.4g} s, "
+        log(f"fluid: {fluid.solver.num_dofs} dofs, dt_f = {si.dt_fluid:.4g} s, "
             f"N_sub = {fluid.n_sub}, dt_p = {sim.dt:.4g} s")
         fluid.initialise()
     else:
@@ -352,7 +353,7 @@ def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool 
 
     record_every = 0.05 * t_unit
     frame_every = scene.time.end_time * t_unit / max(scene.output.frames, 1)
-    steps_per_record = (max(1, round(record_every / si["dt_fluid"])) if fluid is not None
+    steps_per_record = (max(1, round(record_every / si.dt_fluid)) if fluid is not None
                         else max(1, round(record_every / sim.dt)))
     recorder = (TimeSeriesRecorder(folder / "timeseries.csv", geometry,
                                    extra_columns=("contacts", "mass_residual")) if rank == 0 else None)
@@ -398,7 +399,7 @@ def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool 
                 above_phi_max[:] = [info["n_above_phi_max"], sim.time / t_unit,
                                     info["phi_peak"], info["phi_peak_location"].tolist()]
             # fluid volume lost in the step, relative to the volume of the domain
-            mass_residual = abs(info["mass_residual"]) * si["dt_fluid"] / fluid.volume
+            mass_residual = abs(info["mass_residual"]) * si.dt_fluid / fluid.volume
         return steps_per_record
 
     record()
@@ -431,12 +432,12 @@ def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool 
         "k_n": setup.contact.stiffness_normal,
         "code_version": code_version(),
         "timings_s": timings,
-        "si": si,
+        "si": si.as_dict(),
     }
     if fluid is not None:
         led = fluid.coupling.ledger
         summary.update(n_fluid_dofs=fluid.solver.num_dofs, n_sub=fluid.n_sub,
-                       dt_fluid=si["dt_fluid"], fluid_steps=fluid.coupling.n_steps,
+                       dt_fluid=si.dt_fluid, fluid_steps=fluid.coupling.n_steps,
                        exchange_residual=float(np.abs(led.residual).max() / led.scale),
                        pressure_lag_relative=float(np.abs(led.pressure_lag).max()
                                                    / max(np.abs(led.pressure_fluid).max(), 1e-300)),
@@ -457,6 +458,6 @@ def run_collapse(scene: Scene, out: str | Path | None = None, *, progress: bool 
         profiles = load_profiles(recorder.profile_path)
         plot_collapse(series, geometry, folder / "collapse.png", profiles=profiles, title=title)
         if fluid is not None:
-            fluid.plot_snapshots(folder / "pressure_snapshots.png", profiles, si["L_i"], si["H_i"])
+            fluid.plot_snapshots(folder / "pressure_snapshots.png", profiles, si.L_i, si.H_i)
         (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary

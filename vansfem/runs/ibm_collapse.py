@@ -78,7 +78,7 @@ def prepare_reduced(scene: Scene, comm: Any = None, log=print, cache: bool | str
     psi = parent.si()
     contact = contact_model(parent, psi)
     p, g = parent.particles, parent.geometry
-    g_buoyant = si["g"] * (1.0 - si["rho_f"] / si["rho_p"])
+    g_buoyant = si.g * (1.0 - si.rho_f / si.rho_p)
     spec = ColumnSpec(aspect_ratio=g.aspect_ratio, length=g.column_length, depth=g.depth,
                       phi=p.solid_fraction, diameter=p.diameter, density=p.density,
                       polydispersity=p.polydispersity, seed=p.seed, gravity=g_buoyant)
@@ -87,16 +87,16 @@ def prepare_reduced(scene: Scene, comm: Any = None, log=print, cache: bool | str
         # column relaxes under the weight it will carry in the run
         from vansfem.ibm.indicator import InterfaceModel, solid_volume
 
-        ratio = float(solid_volume(0.5 * si["d"], InterfaceModel.named(scene.fluid.interface, si["sigma"]))
-                      / (np.pi / 6.0 * si["d"] ** 3))
-        g_relax = si["g"] * (1.0 - ratio * si["rho_f"] / si["rho_p"])
+        ratio = float(solid_volume(0.5 * si.d, InterfaceModel.named(scene.fluid.interface, si.sigma))
+                      / (np.pi / 6.0 * si.d ** 3))
+        g_relax = si.g * (1.0 - ratio * si.rho_f / si.rho_p)
     else:
         g_relax = g_buoyant
     rank = 0 if comm is None else comm.rank
     column = prepare_column(spec, contact, cache=cache, progress=log) if rank == 0 else None
     if comm is not None and comm.size > 1:
         column = comm.bcast(column, root=0)
-    L_i, H_i, L_x, L_y, L_z = si["L_i"], si["H_i"], si["L_x"], si["L_y"], si["L_z"]
+    L_i, H_i, L_x, L_y, L_z = si.L_i, si.H_i, si.L_x, si.L_y, si.L_z
     x, r, rho = column.state.x, column.state.radius, column.state.density
     keep = (x[:, 0] + r <= L_i) & (x[:, 1] + r <= H_i)
     cut = not bool(np.all(keep))
@@ -112,13 +112,13 @@ def prepare_reduced(scene: Scene, comm: Any = None, log=print, cache: bool | str
         # buoyant weight (the run's DEM carries the full weight, the fluid the buoyancy)
         relax = Simulation(state, contact, domain(), gravity=(0.0, -g_relax, 0.0),
                            dt_safety=scene.contact.dt_safety)
-        relax.step(max(1, math.ceil(relax_time * si["time_unit"] / relax.dt)))
+        relax.step(max(1, math.ceil(relax_time * si.time_unit / relax.dt)))
         state = ParticleState.from_arrays(relax.state.x, relax.state.radius, relax.state.density)
-    sim = Simulation(state, contact, domain(), gravity=(0.0, -si["g"], 0.0),
+    sim = Simulation(state, contact, domain(), gravity=(0.0, -si.g, 0.0),
                      dt_safety=scene.contact.dt_safety)
-    n_sub = max(1, math.ceil(si["dt_fluid"] / sim.dt - 1e-9))
-    sim.dt = si["dt_fluid"] / n_sub
-    geometry = CollapseGeometry(L_i=L_i, H_i=H_i, d=si["d"], g=si["g"], L_x=L_x, L_z=L_z)
+    n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
+    sim.dt = si.dt_fluid / n_sub
+    geometry = CollapseGeometry(L_i=L_i, H_i=H_i, d=si.d, g=si.g, L_x=L_x, L_z=L_z)
     vol = float(np.sum(4.0 / 3.0 * np.pi * state.radius**3))
     phi_cut = vol / (L_i * H_i * L_z)
     log(f"column: N = {state.n} (parent N = {column.n_particles}, L_i/d = {g.column_length:g}, "
@@ -146,8 +146,8 @@ class IBMHalf:
 
         si, f = setup.si, setup.scene.fluid
         self.si = si
-        dx = si["dx"]
-        upper = np.array([si["L_x"], si["L_y"], si["L_z"]])
+        dx = si.dx
+        upper = np.array([si.L_x, si.L_y, si.L_z])
         cells = [max(1, round(u / dx)) for u in upper]
         msh = mesh.create_box(comm, [[0.0, 0.0, 0.0], upper.tolist()], cells, mesh.CellType.tetrahedron)
         msh.topology.create_connectivity(2, 3)
@@ -158,9 +158,9 @@ class IBMHalf:
         # per step than GAMG at Λ = 4–10 with mesh-independent counts (docs/ibm.md §8)
         extra = ({} if f.scheme == "monolithic"
                  else {"scheme": f.scheme, "petsc_options": {"velocity": {"pc_type": "sor"}}})
-        self.flow = IBMFlow(msh, si["rho_f"], si["eta"], InterfaceModel.named(f.interface, si["sigma"]),
-                            dt=si["dt_fluid"], lower=[0.0, 0.0, 0.0], upper=upper.tolist(),
-                            periodic=(False, False, True), noslip=walls, gravity=(0.0, -si["g"], 0.0),
+        self.flow = IBMFlow(msh, si.rho_f, si.eta, InterfaceModel.named(f.interface, si.sigma),
+                            dt=si.dt_fluid, lower=[0.0, 0.0, 0.0], upper=upper.tolist(),
+                            periodic=(False, False, True), noslip=walls, gravity=(0.0, -si.g, 0.0),
                             inertia=f.inertia, bdf=2, prefix="ibmcollapse_", **extra)
         self.coupling = IBMDEMCoupling(self.flow, setup.sim, substeps=setup.n_sub)
         self.n_sub = setup.n_sub
@@ -190,7 +190,7 @@ class IBMHalf:
 
     def buoyancy(self) -> float:
         """ρ g Σ_j V_j^α [N], the buoyancy the fluid gives the grains at rest."""
-        return float(self.si["rho_f"] * self.si["g"] * np.sum(self.flow.solid_volumes))
+        return float(self.si.rho_f * self.si.g * np.sum(self.flow.solid_volumes))
 
     def _p1_fields(self):
         from dolfinx import fem
@@ -207,7 +207,7 @@ class IBMHalf:
     def _pressure_offset(self, xyz: np.ndarray, p: np.ndarray) -> float:
         # the monolithic solve removes the mean of p (docs/ibm.md §3): shift so that p = 0 on the top
         comm = self.mesh.comm
-        top = np.isclose(xyz[:, 1], self.si["L_y"])
+        top = np.isclose(xyz[:, 1], self.si.L_y)
         s = comm.allreduce(float(p[top].sum()), op=__import__("mpi4py").MPI.SUM)
         n = comm.allreduce(int(top.sum()), op=__import__("mpi4py").MPI.SUM)
         return s / max(n, 1)
@@ -244,7 +244,7 @@ class IBMHalf:
         xyz = Q1.tabulate_dof_coordinates()
         pv = p.x.array - self._pressure_offset(xyz, p.x.array)
         si = self.si
-        pt = pv - si["rho_f"] * si["g"] * (si["L_y"] - xyz[:, 1])
+        pt = pv - si.rho_f * si.g * (si.L_y - xyz[:, 1])
         uv = u1.x.array.reshape(-1, 3)
         comm = self.mesh.comm
         parts = comm.gather((xyz[:n_own], pt[:n_own], uv[:n_own]), root=0)
@@ -253,7 +253,7 @@ class IBMHalf:
         xyz = np.concatenate([q[0] for q in parts])
         pt = np.concatenate([q[1] for q in parts])
         uv = np.concatenate([q[2] for q in parts])
-        key = np.round(xyz[:, :2] / (0.25 * si["dx"])).astype(np.int64)
+        key = np.round(xyz[:, :2] / (0.25 * si.dx)).astype(np.int64)
         uniq, inv = np.unique(key, axis=0, return_inverse=True)
         inv = inv.reshape(-1)
         cnt = np.bincount(inv)
@@ -316,17 +316,17 @@ def run_ibm_collapse(scene: Scene, out: str | Path | None = None, *, progress: b
     if fluid_model == "ibm":
         fluid = IBMHalf(setup, comm, folder)
         log(f"IBM fluid: {fluid.num_dofs} dofs ({fluid.cells[0]} x {fluid.cells[1]} x {fluid.cells[2]} "
-            f"cells), dt_f = {si['dt_fluid']:.4g} s = {si['dt_fluid'] / t_unit:.4g} sqrt(H_i/g), "
-            f"Lambda = {si['penalty_number']:.3g}, N_sub = {fluid.n_sub}, dt_p = {sim.dt:.4g} s")
+            f"cells), dt_f = {si.dt_fluid:.4g} s = {si.dt_fluid / t_unit:.4g} sqrt(H_i/g), "
+            f"Lambda = {si.penalty_number:.3g}, N_sub = {fluid.n_sub}, dt_p = {sim.dt:.4g} s")
     else:
         from vansfem.runs.collapse import FluidHalf
 
         fluid = FluidHalf(setup, comm, folder)
         fluid.num_dofs = fluid.solver.num_dofs
-        log(f"VANS fluid: {fluid.num_dofs} dofs, dt_f = {si['dt_fluid']:.4g} s, N_sub = {fluid.n_sub}")
+        log(f"VANS fluid: {fluid.num_dofs} dofs, dt_f = {si.dt_fluid:.4g} s, N_sub = {fluid.n_sub}")
         fluid.initialise()
     # the column's own rest state under the fluid: the floor and walls carry the buoyant weight
-    weight = float(np.sum(sim.state.mass)) * si["g"]
+    weight = float(np.sum(sim.state.mass)) * si.g
     load_check: dict[str, float] = {}
     t_warm = 0.0
     if fluid_model == "ibm":
@@ -358,7 +358,7 @@ def run_ibm_collapse(scene: Scene, out: str | Path | None = None, *, progress: b
 
     record_every = 0.05 * t_unit
     frame_every = scene.time.end_time * t_unit / max(scene.output.frames, 1)
-    steps_per_record = max(1, round(record_every / si["dt_fluid"]))
+    steps_per_record = max(1, round(record_every / si.dt_fluid))
     recorder = (TimeSeriesRecorder(folder / "timeseries.csv", geometry,
                                    extra_columns=("contacts", "hydro_force_y", "wall_s"))
                 if rank == 0 else None)
@@ -428,7 +428,7 @@ def run_ibm_collapse(scene: Scene, out: str | Path | None = None, *, progress: b
         "fluid_steps": n_fluid,
         "n_fluid_dofs": int(fluid.num_dofs),
         "n_sub": setup.n_sub,
-        "dt_fluid": si["dt_fluid"],
+        "dt_fluid": si.dt_fluid,
         "dt_dem": sim.dt,
         "k_n": setup.contact.stiffness_normal,
         "code_version": code_version(),
@@ -437,7 +437,7 @@ def run_ibm_collapse(scene: Scene, out: str | Path | None = None, *, progress: b
         / max(n_fluid + load_check.get("warmup_steps", 0), 1),
         "rest_load": load_check,
         "final_positions_sum": float(np.sum(sim.state.x)),
-        "si": si,
+        "si": si.as_dict(),
     }
     log(f"runout (X_f - L_i)/L_i = {runout:.3f}, T95 sqrt(g/H_i) = {T95:.3f} ({status}), "
         f"{wall:.1f} s on {n_ranks} rank(s), {n_fluid} fluid steps")
@@ -447,7 +447,7 @@ def run_ibm_collapse(scene: Scene, out: str | Path | None = None, *, progress: b
                  f"L_z/d = {geo.depth:g}, N = {setup.n_particles}")
         profiles = load_profiles(recorder.profile_path)
         plot_collapse(series, geometry, folder / "collapse.png", profiles=profiles, title=title)
-        fluid.plot_snapshots(folder / "pressure_snapshots.png", profiles, si["L_i"], si["H_i"])
+        fluid.plot_snapshots(folder / "pressure_snapshots.png", profiles, si.L_i, si.H_i)
         np.save(folder / "final_positions.npy", sim.state.x)
         (folder / "summary.json").write_text(json.dumps(summary, indent=2, default=float))
     return summary

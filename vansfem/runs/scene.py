@@ -20,6 +20,8 @@ from typing import Any
 
 import numpy as np
 
+from vansfem.runs.si import SIValues
+
 __all__ = [
     "ContactParameters",
     "FluidParameters",
@@ -386,8 +388,8 @@ class Scene:
                    f"<= {hi:.4g} for {f.interface} with particles.polydispersity = "
                    f"{self.particles.polydispersity:g} (the smallest grain keeps an alpha = 1 core)")
             si = self.si()
-            _check("fluid.penalty_number (from time.fluid_step)", si["penalty_number"],
-                   0.1 <= si["penalty_number"] <= 1e6, "[0.1, 1e6]")
+            _check("fluid.penalty_number (from time.fluid_step)", si.penalty_number,
+                   0.1 <= si.penalty_number <= 1e6, "[0.1, 1e6]")
         elif f.enabled:
             g = self.geometry
             lx, ly, lz = g.tank_length * g.column_length, g.tank_height * g.column_length, g.depth
@@ -395,8 +397,8 @@ class Scene:
                 raise SceneError(f"fluid.cell_size = {f.cell_size} d is out of range: the tank is "
                                  f"{lx:g} d × {ly:g} d, so allowed (0, {min(lx, ly) / 2:g}] d")
             si = self.si()
-            tau = relaxation_time(si["rho_p"], si["d"], si["eta"], PHI_DENSE, f.drag_exponent, f.model)
-            limit = COUPLING_STABILITY * tau / si["time_unit"]
+            tau = relaxation_time(si.rho_p, si.d, si.eta, PHI_DENSE, f.drag_exponent, f.model)
+            limit = COUPLING_STABILITY * tau / si.time_unit
             if self.time.fluid_step > limit:
                 raise SceneError(
                     f"time.fluid_step = {self.time.fluid_step:g} is out of range: the VANS/DEM coupling is "
@@ -407,44 +409,41 @@ class Scene:
                                  f"(0, {lz:g}] d (the periodic depth)")
 
     # -- the SI mapping -------------------------------------------------------------------------
-    def si(self) -> dict[str, float]:
-        """All SI values of the run (the mapping printed and stored with every run)."""
+    def si(self) -> SIValues:
+        """All SI values of the run (the record printed and stored with every run, `SIValues`)."""
         g, p, f = self.geometry, self.particles, self.fluid
         d = p.diameter
-        out: dict[str, float] = {"d": d, "g": self.gravity}
-        out["L_i"] = g.column_length * d
-        out["H_i"] = g.aspect_ratio * out["L_i"]
-        out["L_x"] = g.tank_length * out["L_i"]
-        out["L_y"] = g.tank_height * out["L_i"]
-        out["L_z"] = g.depth * d
+        L_i = g.column_length * d
+        H_i = g.aspect_ratio * L_i
+        rho_p = p.density
+        St = r = None
         if f.enabled:
-            rho_p = p.density
             if f.density is not None:
                 rho_f, eta = f.density, f.viscosity
             else:
                 rho_f = rho_p / f.density_ratio**2
                 eta = viscosity_from_stokes(f.stokes, rho_p, rho_f, d, self.gravity)
-            out.update(rho_p=rho_p, rho_f=rho_f, eta=eta)
-            out["St"] = stokes_number(rho_p, rho_f, eta, d, self.gravity)
-            out["r"] = math.sqrt(rho_p / rho_f)
+            St = stokes_number(rho_p, rho_f, eta, d, self.gravity)
+            r = math.sqrt(rho_p / rho_f)
         else:
-            out.update(rho_p=p.density, rho_f=0.0, eta=0.0)
-        if out["rho_p"] <= out["rho_f"]:
-            raise SceneError(f"rho_p = {out['rho_p']:g} kg/m^3 must exceed rho_f = {out['rho_f']:g}")
-        out["time_unit"] = math.sqrt(out["H_i"] / self.gravity)
-        out["dt_fluid"] = self.time.fluid_step * out["time_unit"]
-        out["t_end"] = self.time.end_time * out["time_unit"]
+            rho_f, eta = 0.0, 0.0
+        if rho_p <= rho_f:
+            raise SceneError(f"rho_p = {rho_p:g} kg/m^3 must exceed rho_f = {rho_f:g}")
+        time_unit = math.sqrt(H_i / self.gravity)
+        dt_fluid = self.time.fluid_step * time_unit
+        ibm: dict[str, float] = {}
         if f.model == "ibm":
             dx = d / f.resolution
-            out["dx"] = dx
-            out["sigma"] = f.sigma_over_d * d
-            out["contact_length"] = out["sigma"] if f.interface == "Ro" else 0.0
-            visc = out["rho_f"] * dx**2 / out["eta"]            # ρΔx²/η: the viscous time of one cell
+            sigma = f.sigma_over_d * d
+            visc = rho_f * dx**2 / eta                          # ρΔx²/η: the viscous time of one cell
             if f.penalty_number is not None:
-                out["dt_fluid"] = visc / f.penalty_number       # τ = Δt_f (seed (1.3))
-            out["penalty_time"] = out["dt_fluid"]
-            out["penalty_number"] = visc / out["dt_fluid"]
-        return out
+                dt_fluid = visc / f.penalty_number              # τ = Δt_f (seed (1.3))
+            ibm = {"dx": dx, "sigma": sigma, "contact_length": sigma if f.interface == "Ro" else 0.0,
+                   "penalty_time": dt_fluid, "penalty_number": visc / dt_fluid}
+        return SIValues(d=d, g=self.gravity, L_i=L_i, H_i=H_i, L_x=g.tank_length * L_i,
+                        L_y=g.tank_height * L_i, L_z=g.depth * d, rho_p=rho_p, rho_f=rho_f, eta=eta,
+                        St=St, r=r, time_unit=time_unit, dt_fluid=dt_fluid,
+                        t_end=self.time.end_time * time_unit, **ibm)
 
     def to_dict(self) -> dict[str, Any]:
         """A plain dict (TOML-able, None values dropped) of the scene."""
@@ -543,14 +542,14 @@ def ibm_cost(scene: Scene, step_rate: float = IBM_STEP_RATE, bytes_per_dof: floa
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} = {v!r} is out of range: allowed (0, inf)")
     si = scene.si()
-    cells = tuple(max(1, round(si[k] / si["dx"])) for k in ("L_x", "L_y", "L_z"))
+    cells = si.ibm_cells
     counts = taylor_hood_box_dofs(cells)
-    steps = si["time_unit"] / si["dt_fluid"]
+    steps = si.time_unit / si.dt_fluid
     t_end = scene.time.end_time if end_time is None else float(end_time)
     per_unit = steps * step_rate * counts["dofs"] / 3600.0
     return {"cells": cells, **counts, "memory_GB": bytes_per_dof * counts["dofs"] / 1e9,
             "steps_per_unit": steps, "core_hours_per_unit": per_unit, "core_hours": per_unit * t_end,
-            "penalty_number": si["penalty_number"], "dt_fluid": si["dt_fluid"], "end_time": t_end}
+            "penalty_number": si.penalty_number, "dt_fluid": si.dt_fluid, "end_time": t_end}
 
 
 def _toml_value(v: Any) -> str:
