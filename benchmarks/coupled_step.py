@@ -16,7 +16,8 @@ import time
 import dolfinx_solver  # noqa: F401
 from mpi4py import MPI
 
-from vansfem.runs.collapse import FluidHalf, prepare
+from vansfem.runs.fluid_models import VANSModel
+from vansfem.runs.preparation import prepare
 from vansfem.runs.scene import FluidParameters, GeometryParameters, Scene, TimeParameters
 
 parser = argparse.ArgumentParser()
@@ -27,8 +28,8 @@ comm = MPI.COMM_WORLD
 scene = Scene(name="bench", geometry=GeometryParameters(column_length=16, depth=5 if args.quick else 40),
               fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6), time=TimeParameters())
 setup = prepare(scene, comm, log=lambda *a, **k: None)
-fluid = FluidHalf(setup, comm, None)
-fluid.initialise()
+fluid = VANSModel(setup, comm, None)
+fluid.setup()
 setup.sim.remove_wall("gate")
 fluid.step()                                   # JIT and form compilation out of the timing
 cpl = fluid.coupling

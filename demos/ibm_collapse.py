@@ -41,9 +41,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vansfem.coupling.stability import stable_fluid_step
 from vansfem.runs.ibm_collapse import run_ibm_collapse
 from vansfem.runs.scene import (
-    COUPLING_STABILITY,
     PHI_DENSE,
     ContactParameters,
     FluidParameters,
@@ -51,8 +51,8 @@ from vansfem.runs.scene import (
     OutputParameters,
     Scene,
     TimeParameters,
-    relaxation_time,
 )
+from vansfem.vans.closures import DragLaw
 
 parser = argparse.ArgumentParser(description="IBM/DEM reduced immersed granular collapse")
 parser.add_argument("--out", default="output/ibm_collapse", help="output folder")
@@ -84,7 +84,7 @@ if args.vans:
         model="ibm", stokes=0.5, density_ratio=1.6, resolution=resolution, interface=args.interface,
         sigma_over_d=sigma_over_d, penalty_number=args.penalty_number))
     psi = probe.si()
-    bound = COUPLING_STABILITY * relaxation_time(psi.rho_p, psi.d, psi.eta, PHI_DENSE, 1.0) / psi.time_unit
+    bound = stable_fluid_step(DragLaw("lacaze", xi=1.0), psi.rho_p, psi.d, psi.eta, PHI_DENSE) / psi.time_unit
     fluid_step = min(psi.dt_fluid / psi.time_unit, 0.9 * bound)
 else:
     fluid = FluidParameters(model="ibm", stokes=0.5, density_ratio=1.6, inertia=True, resolution=resolution,

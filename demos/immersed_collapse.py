@@ -25,9 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from vansfem.coupling.stability import stable_fluid_step
 from vansfem.runs.collapse import run_collapse
 from vansfem.runs.scene import (
-    COUPLING_STABILITY,
     PHI_DENSE,
     ContactParameters,
     FluidParameters,
@@ -35,8 +35,8 @@ from vansfem.runs.scene import (
     OutputParameters,
     Scene,
     TimeParameters,
-    relaxation_time,
 )
+from vansfem.vans.closures import DragLaw
 
 parser = argparse.ArgumentParser(description="VANS/DEM immersed granular collapse (seed table 1)")
 parser.add_argument("--out", default="output/immersed_collapse", help="output folder")
@@ -56,7 +56,7 @@ length, depth = (12.0, 3.0) if args.quick else (16.0, 40.0)
 # (docs/coupling.md): ξ = 1 allows the seed-like 0.02 √(H_i/g), ξ = 3 needs about 0.0037.
 probe = Scene(fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6), time=TimeParameters())
 si = probe.si()
-bound = COUPLING_STABILITY * relaxation_time(si.rho_p, si.d, si.eta, PHI_DENSE, args.xi) / si.time_unit
+bound = stable_fluid_step(DragLaw("lacaze", xi=args.xi), si.rho_p, si.d, si.eta, PHI_DENSE) / si.time_unit
 fluid_step = args.fluid_step if args.fluid_step is not None else min(0.02, 0.9 * bound)
 scene = Scene(
     name="immersed-collapse",

@@ -171,8 +171,8 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
                          extra_walls=(PlaneWall(name="gate", point=gate.point, normal=gate.normal),))
     twin = Simulation(setup.column.state.copy(), setup.contact, domain2,
                       gravity=(0.0, -si.g * (1 - rho_f / 2500.0), 0.0), dt=setup.sim.dt)
-    fluid = collapse.FluidHalf(setup, MPI.COMM_WORLD, None)
-    fluid.initialise()
+    fluid = collapse.VANSModel(setup, MPI.COMM_WORLD, None)
+    fluid.setup()
     for sim in (setup.sim, dry, twin):
         sim.remove_wall("gate")
     d, lz = si.d, si.L_z

@@ -39,4 +39,4 @@ def test_ibm_cell_count_is_the_box_in_whole_cells():
     assert si.ibm_cells == (144, 38, 15)
     assert si.penalty_time == si.dt_fluid
     with pytest.raises(ValueError, match="dx = None"):
-        Scene().si().ibm_cells
+        _ = Scene().si().ibm_cells

@@ -26,6 +26,7 @@ _EXPORTS = {
     "Projector": "projection", "ProjectedFields": "projection", "ProjectionReport": "projection",
     "ParticleInterpolator": "projection", "ParticleValues": "projection", "CellLocator": "projection",
     "VANSDEMCoupling": "step", "ExchangeLedger": "step", "CouplingUnstable": "step",
+    "STABILITY_FACTOR": "stability", "relaxation_time": "stability", "stable_fluid_step": "stability",
     "CouplingStabilityWarning": "step",
 }
 __all__ = sorted(_EXPORTS)

@@ -49,14 +49,11 @@ from mpi4py import MPI
 
 from dem.simulation import Simulation, SimulationUnstable
 from vansfem.coupling.projection import Projector
+from vansfem.coupling.stability import STABILITY_FACTOR
 from vansfem.vans.closures import ClosureRangeWarning, DragLaw, reynolds_particle
 from vansfem.vans.solver import VANSSolver
 
 __all__ = ["CouplingStabilityWarning", "CouplingUnstable", "ExchangeLedger", "VANSDEMCoupling"]
-
-STABILITY_FACTOR = 0.25
-"""Δt_f ≤ 0.25 min_i τ_i (τ_i = m_i/β_i): the stability bound measured on hindered settling at φ = 0.5,
-ξ = 3 (stable and within 1 % of the analytic velocity at 0.25 τ, oscillating at 0.5 τ; docs/coupling.md)."""
 
 PHI_PACKING_LIMIT = 0.74
 """Densest packing of equal spheres (Kepler): a projected φ above it means the run has gone wrong."""

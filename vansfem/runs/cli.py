@@ -1,10 +1,13 @@
 """Command line: ``vansfem run scene.toml``, ``vansfem check scene.toml``, ``vansfem template``.
 
-``run`` validates the scene, prints its SI mapping and runs it (under ``mpiexec -n N`` too);
-``check`` validates and prints the mapping only (nothing runs; for an IBM scene also the cost estimate of
-`vansfem.runs.scene.ibm_cost`); an IBM scene, or a column smaller than the preparation builds, runs through
-`vansfem.runs.ibm_collapse`; ``template`` prints the seed's
-immersed-collapse scene as TOML, a starting point to edit.
+``run`` validates the scene, prints its SI mapping and runs it (under ``mpiexec -n N`` too) through the
+one collapse driver (`vansfem.runs.driver`: dry, VANS/DEM or IBM/DEM; a column smaller than the
+preparation builds is cut from a larger one); ``check`` validates and prints the mapping only (nothing
+runs; for an IBM scene also the cost estimate of `vansfem.runs.scene.ibm_cost`); ``template`` prints the
+seed's immersed-collapse scene as TOML, a starting point to edit.
+
+Exit status of ``run``: 0 at rest or stopped at the end time, 1 unstable or failed (one line on stderr,
+the folder's ``status`` says which), 2 invalid scene.
 """
 
 from __future__ import annotations
@@ -61,15 +64,19 @@ def main(argv: list[str] | None = None) -> int:
                   f"{c['core_hours']:.3g} core-hours to t sqrt(g/H_i) = {c['end_time']:g} "
                   f"(penalty number {c['penalty_number']:.3g}, dt_f = {c['dt_fluid']:.3g} s)")
         return 0
-    if scene.fluid.model == "ibm" or scene.geometry.needs_cut:
-        from vansfem.runs.ibm_collapse import run_ibm_collapse
+    from vansfem.runs.driver import run as run_scene
+    from vansfem.runs.failure import RunError
 
-        summary = run_ibm_collapse(scene, args.out, progress=not args.no_progress)
-        return 0 if summary["status"] == "at rest" or summary["status"].startswith("stopped") else 1
-    from vansfem.runs.collapse import run_collapse
-
-    summary = run_collapse(scene, args.out, progress=not args.no_progress)
-    return 0 if summary["status"] == "at rest" or summary["status"].startswith("stopped") else 1
+    try:
+        summary = run_scene(scene, args.out, progress=not args.no_progress)
+    except RunError as err:
+        print(f"vansfem: run failed: {err}", file=sys.stderr)
+        return 1
+    status = summary["status"]
+    if status == "at rest" or status.startswith("stopped"):
+        return 0
+    print(f"vansfem: run {status}", file=sys.stderr)
+    return 1
 
 
 if __name__ == "__main__":

@@ -20,7 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from vansfem.coupling.stability import STABILITY_FACTOR
+from vansfem.coupling.stability import relaxation_time as _relaxation_time
 from vansfem.runs.si import SIValues
+from vansfem.vans.closures import DragLaw
 
 __all__ = [
     "ContactParameters",
@@ -58,20 +61,20 @@ def viscosity_from_stokes(st: float, rho_p: float, rho_f: float, d: float, g: fl
     return math.sqrt(rho_p * (rho_p - rho_f) * g * d**3) / (18.0 * math.sqrt(2.0) * st)
 
 
-COUPLING_STABILITY = 0.25
-"""Δt_f ≤ 0.25 τ_p: the measured stability bound of the VANS/DEM coupling (docs/coupling.md)."""
+COUPLING_STABILITY = STABILITY_FACTOR
+"""Δt_f ≤ 0.25 τ_p: the stability bound of the VANS/DEM coupling, owned by vansfem.coupling.stability."""
 
 PHI_DENSE = 0.64
 """Random close packing: the densest φ a collapse reaches, where τ_p is smallest."""
 
 
 def relaxation_time(rho_p: float, d: float, eta: float, phi: float, xi: float, model: str = "A") -> float:
-    """Particle relaxation time τ_p = m/β_i = ρ_p d²/(18η) (1 − φ)^ξ under the drag (3.1) [s].
+    """Particle relaxation time τ_p = m/β_i under the drag (3.1) of exponent ξ [s].
 
-    In model B the grains feel β/ε, so τ_p is smaller by the factor ε = 1 − φ.
+    The drag law's own τ_p (`vansfem.coupling.stability.relaxation_time` of ``DragLaw("lacaze", xi)``):
+    ρ_p d²/(18η) (1 − φ)^ξ, smaller by ε = 1 − φ in model B.
     """
-    tau = rho_p * d**2 / (18.0 * eta) * (1.0 - phi) ** xi
-    return tau * (1.0 - phi) if model == "B" else tau
+    return _relaxation_time(DragLaw("lacaze", xi=xi), rho_p, d, eta, phi, model)
 
 
 # The loosest φ_i the column preparation (dem.packing, default options) reaches against the run's

@@ -1,0 +1,429 @@
+"""The one collapse driver: prepare, release, record–advance to rest, summarise — dry, VANS or IBM.
+
+`run` prepares (or loads, or cuts) the column (`vansfem.runs.preparation`), builds the scene's fluid
+model (`vansfem.runs.fluid_models`: none, VANS/DEM or IBM/DEM), brings it to its initial state with
+the gate closed, releases the gate at t = 0, and records and advances until the collapse is at rest,
+``time.end_time`` or ``max_steps`` steps. Everything goes into one folder (`vansfem.runs.outputs`):
+
+``status`` (``running`` until the run ends, then ``finished``, ``unstable: …`` or ``failed: …``),
+``scene.toml`` (the scene as run), ``si.json`` (its SI values), ``timeseries.csv`` and
+``timeseries_profiles.csv`` (diagnostics, flushed row by row), ``collapse.png`` (the layout of the seed's
+figure 7), ``paraview/`` (grains, .pvd), ``fluid/`` (VTX of the fluid), ``pressure_snapshots.png``
+(figure 8), ``final_positions.npy`` and ``summary.json`` (runout, T95, n_particles, n_ranks,
+wall_time_s, code version, time split, every warning of the run).
+
+A run that goes unstable, at any step (the first included), stops with a message; everything written so
+far is kept, summary.json says ``status = "unstable: …"`` and the command exits non-zero. A failure on
+one MPI rank ends every rank (`vansfem.runs.failure`). A scene without fluid never imports dolfinx.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import time
+import warnings
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from dem.diagnostics import TimeSeriesRecorder, load_profiles, t95
+from dem.output import ParaViewWriter
+from dem.simulation import SimulationUnstable
+from vansfem.runs.failure import RunError, abort_on_error, collective, inject_fault
+from vansfem.runs.figures import Snapshot, collapse_figure, pressure_snapshots_figure
+from vansfem.runs.fluid_models import FluidModel, fluid_model_name, make_fluid_model
+from vansfem.runs.outputs import RunFolder
+from vansfem.runs.preparation import CollapseSetup, prepare
+from vansfem.runs.progress import Progress
+from vansfem.runs.scene import Scene
+
+__all__ = ["RECORD_INTERVAL", "WarningLog", "code_version", "collapse_numbers", "is_instability", "run",
+           "summary_status"]
+
+RECORD_INTERVAL = 0.05
+"""Diagnostics every 0.05 √(H_i/g) (rounded to whole steps)."""
+
+
+def code_version() -> str:
+    """``git describe`` of the source tree (or "unknown")."""
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty"], capture_output=True,
+                             text=True, cwd=Path(__file__).resolve().parent, timeout=10)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def is_instability(exc: BaseException) -> bool:
+    """Whether ``exc`` says the simulation went unstable (DEM or coupling), not that the code failed."""
+    # CouplingUnstable by name: a dry run must not import vansfem.coupling.step (and dolfinx)
+    return isinstance(exc, SimulationUnstable) or type(exc).__name__ == "CouplingUnstable"
+
+
+def summary_status(status: str) -> str:
+    """The folder's status marker for a run's final status: ``finished`` or the ``unstable: …`` line."""
+    return status if status.startswith(("unstable", "failed", "interrupted")) else "finished"
+
+
+def collapse_numbers(rows: list[dict[str, float]], L_i: float,
+                     t_unit: float) -> tuple[dict[str, np.ndarray], float, float]:
+    """The recorded rows as arrays, the runout (X_f − L_i)/L_i and T95·√(g/H_i) at the end.
+
+    A short series never raises: no row gives NaN for both, one row NaN for T95 (a spreading time
+    needs two records).
+    """
+    if not rows:
+        return {}, float("nan"), float("nan")
+    series = {k: np.array([r[k] for r in rows]) for k in rows[0]}
+    runout = float(series["runout"][-1])
+    if len(rows) < 2 or not np.all(np.isfinite(series["X_f"])):
+        return series, runout, float("nan")
+    return series, runout, t95(series["t"], series["X_f"], L_i) / t_unit
+
+
+class WarningLog:
+    """Every warning raised while active, recorded once (category, message, t√(g/H_i)) and still shown.
+
+    Args:
+        clock: returns the run's t√(g/H_i) now (None before the release).
+    """
+
+    def __init__(self, clock) -> None:
+        self.clock = clock
+        self.items: list[dict[str, Any]] = []
+        self._seen: set[tuple[str, str]] = set()
+
+    def add(self, category: str, message: str) -> None:
+        """Record one warning (once per category and message)."""
+        key = (category, message)
+        if key not in self._seen:
+            self._seen.add(key)
+            self.items.append({"category": category, "message": message, "t_star": self.clock()})
+
+    def __enter__(self) -> WarningLog:
+        self._cm = warnings.catch_warnings()
+        self._cm.__enter__()
+        shown = warnings.showwarning
+
+        def show(message, category, filename, lineno, file=None, line=None):
+            self.add(category.__name__, str(message))
+            shown(message, category, filename, lineno, file, line)
+
+        warnings.showwarning = show
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._cm.__exit__(*exc)
+
+
+@dataclass
+class LoopState:
+    """What the record–advance loop carries from one record to the next (and a checkpoint stores)."""
+
+    steps: int = 0
+    """Steps of the model since the release (fluid steps, or DEM steps when dry)."""
+    next_frame: float = 0.0
+    """Run time of the next ParaView/fluid frame [s]."""
+    snaps: list[float] = field(default_factory=list)
+    """t√(g/H_i) of the figure-8 snapshots still to take."""
+    snapshots: list[Snapshot] = field(default_factory=list)
+    """The snapshots taken (rank 0)."""
+    t_output: float = 0.0
+    """Wall time spent writing [s]."""
+
+
+def _world():
+    from mpi4py import MPI
+
+    return MPI.COMM_WORLD
+
+
+def _rank0_log(rank: int):
+    def log(*a, **k):
+        if rank == 0:
+            print(*a, **k, flush=True)
+
+    return log
+
+
+def _describe(model: FluidModel, setup: CollapseSetup) -> str:
+    si, sim = setup.si, setup.sim
+    if model.name == "none":
+        return f"dry DEM: dt = {sim.dt:.4g} s"
+    if model.name == "vans":
+        return (f"VANS fluid: {model.num_dofs} dofs, dt_f = {si.dt_fluid:.4g} s, N_sub = {model.n_sub}, "
+                f"dt_p = {sim.dt:.4g} s")
+    c = model.cells
+    return (f"IBM fluid: {model.num_dofs} dofs ({c[0]} x {c[1]} x {c[2]} cells), dt_f = {si.dt_fluid:.4g} s "
+            f"= {si.dt_fluid / si.time_unit:.4g} sqrt(H_i/g), Lambda = {si.penalty_number:.3g}, "
+            f"N_sub = {model.n_sub}, dt_p = {sim.dt:.4g} s")
+
+
+class _Run:
+    """One run of `run` (the state shared by its phases)."""
+
+    def __init__(self, scene: Scene, folder: RunFolder, comm: Any, log, options: dict[str, Any]) -> None:
+        self.scene = scene
+        self.folder = folder
+        self.comm = comm
+        self.rank = comm.rank
+        self.log = log
+        self.options = options
+        self.wall0 = time.perf_counter()
+        self.t_release: float | None = None
+        self.sim = None
+        self.warnings = WarningLog(self._t_star)
+
+    def _t_star(self) -> float | None:
+        if self.sim is None or self.t_release is None:
+            return None
+        return (self.sim.time - self.t_release) / self.scene.si().time_unit
+
+    # -- the phases -----------------------------------------------------------------------------
+    def execute(self) -> dict[str, Any]:
+        try:
+            with self.warnings:
+                return self._execute()
+        except BaseException as exc:
+            msg = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
+                str(exc) if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
+            self._write_failure(f"failed: {msg}")
+            raise
+
+    def _write_failure(self, status: str) -> None:
+        """Best effort: the marker and a summary.json that says how the run ended (rank 0)."""
+        if self.rank != 0:
+            return
+        try:
+            self.folder.write_json("summary.json", {
+                "scene": self.scene.name, "status": status, "n_ranks": self.comm.size,
+                "wall_time_s": time.perf_counter() - self.wall0, "warnings": self.warnings.items,
+                "code_version": code_version()})
+            self.folder.status(status)
+        except OSError:
+            pass
+
+    def _execute(self) -> dict[str, Any]:
+        scene, comm, rank, log, opt = self.scene, self.comm, self.rank, self.log, self.options
+        si = scene.si()
+        with collective(comm, "writing the scene"):
+            self.folder.write_text("scene.toml", scene.to_toml())
+            self.folder.write_json("si.json", si.as_dict())
+        log("scene " + scene.name + ": " + ", ".join(f"{k} = {v:.6g}" for k, v in si.as_dict().items()))
+        setup = prepare(scene, comm, log, opt["cache"])
+        inject_fault("prepare", rank)
+        sim = self.sim = setup.sim
+        t_unit = si.time_unit
+        model_options = {"warmup_steps": opt["warmup_steps"]} if scene.fluid.model == "ibm" else {}
+        model = make_fluid_model(setup, comm, self.folder.path, opt["fluid_model"], **model_options)
+        log(_describe(model, setup))
+        status = "at rest"
+        try:
+            model.setup()
+        except Exception as exc:
+            if not is_instability(exc):
+                raise
+            status = f"unstable before the release: {exc}"
+        if model.name == "ibm" and model.load_check:
+            lc = model.load_check
+            log(f"at rest after {lc['warmup_steps']} fluid steps, gate closed: the walls carry "
+                f"{lc['wall_load']:.5g} N (floor {lc['floor_load']:.5g} N) against the buoyant weight "
+                f"{lc['buoyant_weight']:.5g} N; the fluid pushes the grains up by "
+                f"{lc['hydro_force_y']:.5g} N (buoyancy rho g sum V^alpha = {lc['buoyancy']:.5g} N)")
+        self.t_release = sim.time
+        sim.remove_wall("gate")
+
+        steps_per_record = max(1, round(RECORD_INTERVAL * t_unit / model.step_size))
+        if steps_per_record * model.step_size > 2.0 * RECORD_INTERVAL * t_unit:
+            warnings.warn(f"the record interval is one step of {model.step_size / t_unit:.3g} sqrt(H_i/g) "
+                          f"(> {2 * RECORD_INTERVAL:g}): X_f(t) and T95 are resolved to that step only",
+                          RuntimeWarning, stacklevel=1)
+        loop = LoopState(snaps=list(opt["snapshot_times"]))
+        recorder = writer = None
+        with collective(comm, "opening the time series"):
+            if rank == 0:
+                recorder = TimeSeriesRecorder(self.folder.path / "timeseries.csv", setup.geometry,
+                                              extra_columns=("contacts", "E_el", "wall_s",
+                                                             *model.extra_columns))
+                writer = ParaViewWriter(self.folder.path / "paraview", "particles")
+        frame_every = scene.time.end_time * t_unit / max(scene.output.frames, 1)
+        bar = Progress(scene.time.end_time, label=scene.name, enabled=opt["progress"] and rank == 0)
+        rows: list[dict[str, float]] = []
+
+        def record() -> dict[str, float]:
+            t0 = time.perf_counter()
+            t_run = sim.time - self.t_release
+            extra = model.record()
+            row: dict[str, float] = {}
+            if rank == 0:
+                row = recorder.record_state(t_run, sim.state, step=sim.n_steps, contacts=sim.contacts(),
+                                            E_el=sim.elastic_energy(),
+                                            wall_s=time.perf_counter() - self.wall0, **extra)
+            if comm.size > 1:
+                row = comm.bcast(row, root=0)
+            rows.append(row)
+            if t_run >= loop.next_frame - 1e-12 * t_unit:
+                if rank == 0:
+                    writer.write_state(t_run, sim.state)
+                model.write(t_run)
+                loop.next_frame += frame_every
+            while loop.snaps and row["t_star"] >= loop.snaps[0] - 1e-9:
+                snap = model.snapshot(loop.snaps.pop(0))
+                if snap is not None:
+                    loop.snapshots.append(snap)
+            loop.t_output += time.perf_counter() - t0
+            return row
+
+        if not status.startswith("unstable"):
+            status = self._march(model, record, rows, loop, bar, steps_per_record)
+        bar.close(rows[-1]["t_star"] if rows else 0.0)
+        if rank == 0:
+            recorder.close()
+            writer.write_state(sim.time - self.t_release, sim.state)
+        return self._finish(setup, model, rows, loop, status)
+
+    def _march(self, model: FluidModel, record, rows, loop: LoopState, bar, steps_per_record: int) -> str:
+        """Record and advance until at rest, ``time.end_time`` or ``max_steps`` steps; return the status.
+
+        At rest: t√(g/H_i) ≥ 2, the front moved < 0.1 d over the last time unit and E_k/E_p⁰ <
+        ``time.rest_energy``. An instability (at the first step too) ends the loop with its message.
+        """
+        scene, sim, d = self.scene, self.sim, self.scene.si().d
+        max_steps = self.options["max_steps"]
+        try:
+            row = record()
+            while True:
+                inject_fault("loop", self.rank)
+                model.advance(steps_per_record)
+                loop.steps += steps_per_record
+                row = record()
+                if not math.isfinite(row["E_k"]):
+                    raise SimulationUnstable(f"kinetic energy is {row['E_k']} at t = {sim.time:.4g} s")
+                t_star = row["t_star"]
+                bar.update(t_star, sim.n_steps)
+                back = [r for r in rows if r["t_star"] >= t_star - 1.0]
+                front_still = (max(r["X_f"] for r in back) - min(r["X_f"] for r in back)) < 0.1 * d
+                if t_star >= 2.0 and front_still and row["ek_star"] < scene.time.rest_energy:
+                    return "at rest"
+                if t_star >= scene.time.end_time:
+                    return f"stopped at t sqrt(g/H_i) = {scene.time.end_time:g} (not at rest)"
+                if max_steps is not None and loop.steps >= max_steps:
+                    kind = "fluid" if model.is_fluid else "DEM"
+                    return f"stopped after {loop.steps} {kind} steps (not at rest)"
+        except Exception as exc:  # noqa: BLE001 — an instability keeps what was written
+            if not is_instability(exc):
+                raise
+            self.log(f"the run went unstable and was stopped; everything written so far is kept: {exc}")
+            return f"unstable: {exc}"
+
+    def _finish(self, setup: CollapseSetup, model: FluidModel, rows, loop: LoopState,
+                status: str) -> dict[str, Any]:
+        scene, si, sim, comm, rank = self.scene, setup.si, self.sim, self.comm, self.rank
+        series, runout, T95 = collapse_numbers(rows, si.L_i, si.time_unit)
+        timings = {"output": loop.t_output, **model.timings()}
+        model.finish()
+        extra = model.summary()
+        if model.name == "vans":
+            n_above = extra["cells_above_phi_max"]["count"]
+            if n_above:
+                c = extra["cells_above_phi_max"]
+                warnings.warn(f"the projected solid fraction exceeded phi_max = {extra['phi_max']} in up to "
+                              f"{n_above} cells (peak {c['phi_peak']:.4f} at {c['where']}, t sqrt(g/H_i) = "
+                              f"{c['t_star']:.3g})", RuntimeWarning, stacklevel=1)
+            if "mass_residual" in series:
+                # the fluid volume balance: the largest relative volume lost in one step
+                extra["max_mass_residual"] = float(np.abs(series["mass_residual"]).max())
+        wall = time.perf_counter() - self.wall0
+        summary: dict[str, Any] = {
+            "scene": scene.name,
+            "fluid_model": model.name,
+            "status": status,
+            "runout": runout,
+            "T95": T95,
+            "n_particles": setup.n_particles,
+            "n_ranks": comm.size,
+            "wall_time_s": wall,
+            "phi_i": setup.column.phi,
+            "coordination_i": setup.column.coordination,
+            "t_end_star": float(series["t_star"][-1]) if rows else float("nan"),
+            "n_dem_steps": sim.n_steps,
+            "dt_dem": sim.dt,
+            "k_n": setup.contact.stiffness_normal,
+            "code_version": code_version(),
+            "timings_s": timings,
+        }
+        if model.is_fluid:
+            summary["fluid_steps"] = loop.steps
+        summary.update(extra)
+        if setup.cut:
+            summary.update(cut=True, phi_i_parent=setup.column.phi, phi_i_whole_column=setup.phi_whole_column,
+                           parent_column_length=setup.parent_length)
+        summary["final_positions_sum"] = float(np.sum(sim.state.x))
+        summary["warnings"] = self.warnings.items
+        summary["si"] = si.as_dict()
+        self.log(f"runout (X_f - L_i)/L_i = {runout:.3f}, T95 sqrt(g/H_i) = {T95:.3f} ({status}), "
+                 f"{wall:.1f} s on {comm.size} rank(s)"
+                 + (f", {loop.steps} fluid steps" if model.is_fluid else ""))
+        with collective(comm, "writing the results"):
+            inject_fault("finish", rank)
+            if rank == 0:
+                self._write_results(setup, model, series, loop, summary, status)
+        return summary
+
+    def _write_results(self, setup: CollapseSetup, model: FluidModel, series, loop: LoopState,
+                       summary: dict[str, Any], status: str) -> None:
+        scene, si, path = self.scene, setup.si, self.folder.path
+        geo = scene.geometry
+        title = (f"{scene.name}" + (f" ({model.name})" if setup.cut else "")
+                 + f": a = {geo.aspect_ratio}, L_i/d = {geo.column_length:g}, L_z/d = {geo.depth:g}, "
+                 + (f"N = {setup.n_particles}" if setup.cut else f"phi_i = {setup.column.phi:.3f}"))
+        profile_path = path / "timeseries_profiles.csv"
+        profiles = load_profiles(profile_path) if len(series.get("t", ())) >= 2 else None
+        collapse_figure(series, setup.geometry, path / "collapse.png", profiles=profiles, title=title)
+        pressure_snapshots_figure(loop.snapshots, path / "pressure_snapshots.png", profiles, si.L_i, si.H_i)
+        np.save(path / "final_positions.npy", self.sim.state.x)
+        # the summary last, then the marker: a folder with summary.json has ended
+        self.folder.write_json("summary.json", summary)
+        self.folder.status(summary_status(status))
+
+
+def run(scene: Scene, out: str | Path | None = None, *, progress: bool = True, cache: bool | str = True,
+        snapshot_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0), fluid_model: str | None = None,
+        max_steps: int | None = None, warmup_steps: int = 10, log=None, comm: Any = None) -> dict[str, Any]:
+    """Run the collapse of ``scene`` to rest (or ``time.end_time``, or ``max_steps``); return the summary.
+
+    Args:
+        scene: the validated scene (dry, VANS or IBM; a column below the preparation's minimum is cut).
+        out: output folder (default ``scene.output.folder``).
+        progress: print a progress line (rank 0).
+        cache: the column cache (see :func:`dem.packing.prepare_column`).
+        snapshot_times: t√(g/H_i) of the p̃/velocity snapshots (figure 8; fluid runs).
+        fluid_model: "none", "vans" or "ibm" (default: the scene's; another is refused by name).
+        max_steps: stop after this many steps (fluid steps; DEM steps when dry), status "stopped …".
+        warmup_steps: IBM: at most this many fluid steps with the gate closed before t = 0, stopping once
+            the hydrodynamic force on the grains is their buoyancy to 1 %.
+        log: a print-like callable (default: print on rank 0).
+        comm: the MPI communicator (default COMM_WORLD; mpi4py only, no dolfinx).
+
+    Raises:
+        RunError: on every rank, with a one-line message, when the output folder cannot be written or
+            the column cannot be prepared.
+    """
+    own = fluid_model_name(scene)
+    if fluid_model is not None and fluid_model != own:
+        raise ValueError(f"fluid_model = {fluid_model!r} is out of range for fluid.model = "
+                         f"{scene.fluid.model!r}: allowed {own!r}")
+    comm = _world() if comm is None else comm
+    rank = comm.rank
+    log = _rank0_log(rank) if log is None else log
+    folder = RunFolder(scene.output.folder if out is None else out, rank)
+    options = {"progress": progress, "cache": cache, "snapshot_times": tuple(snapshot_times),
+               "fluid_model": fluid_model, "max_steps": max_steps, "warmup_steps": warmup_steps}
+    with abort_on_error(comm):
+        with collective(comm, "output folder"):
+            inject_fault("start", rank)
+            folder.start()
+        return _Run(scene, folder, comm, log, options).execute()

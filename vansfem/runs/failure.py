@@ -1,0 +1,103 @@
+"""How a run fails: one clear message, on every MPI rank, and never a hang.
+
+Two mechanisms (docs/coupling.md, "Reliability of runs"):
+
+* **Collective checks at phase boundaries** (`collective`): the work that one rank does alone (rank 0
+  creates the output folder, prepares or loads the column, writes the figures and the summary) runs
+  inside ``with collective(comm, "phase"):``; at its end every rank learns whether any rank failed, and
+  all raise `RunError` with the failing rank's message. The other ranks wait at the check, not in a
+  broadcast that never comes.
+* **Abort** (`abort_on_error`): an exception that escapes elsewhere on one rank of a multi-rank run
+  (the others may be waiting in a collective of the fluid solver) is printed with its rank, and
+  ``MPI.COMM_WORLD.Abort`` ends every rank at once.
+
+A fault can be injected for the tests of these paths: ``VANSFEM_INJECT_FAULT="<phase>@<rank>"`` raises
+`InjectedFault` on that rank when the driver reaches that phase (`inject_fault`); unset, nothing happens.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+__all__ = ["FAULT_ENV", "InjectedFault", "RunError", "abort_on_error", "collective", "inject_fault"]
+
+FAULT_ENV = "VANSFEM_INJECT_FAULT"
+"""Environment variable of the fault injection used by the tests: ``"<phase>@<rank>"``."""
+
+
+class RunError(RuntimeError):
+    """A run that cannot go on, with a one-line message meant for the user (raised on every rank)."""
+
+
+class InjectedFault(RuntimeError):
+    """The fault asked for by ``VANSFEM_INJECT_FAULT`` (tests only)."""
+
+
+def inject_fault(phase: str, rank: int) -> None:
+    """Raise `InjectedFault` if ``VANSFEM_INJECT_FAULT`` names this phase and rank."""
+    spec = os.environ.get(FAULT_ENV)
+    if spec and spec == f"{phase}@{rank}":
+        raise InjectedFault(f"fault injected on rank {rank} at {phase} ({FAULT_ENV}={spec})")
+
+
+def _message(err: BaseException) -> str:
+    return str(err) if isinstance(err, RunError) else f"{type(err).__name__}: {err}"
+
+
+@contextmanager
+def collective(comm: Any, phase: str) -> Iterator[None]:
+    """Run a phase; then every rank raises `RunError` if any rank failed in it.
+
+    The failing rank's own exception is chained (``raise RunError(...) from err``). With ``comm`` None
+    or one rank it only turns the exception into a `RunError`, unless it is one already.
+
+    Args:
+        comm: an mpi4py communicator or None.
+        phase: what the phase does, for the message ("column preparation", ...).
+    """
+    err: Exception | None = None
+    try:
+        yield
+    except Exception as exc:  # noqa: BLE001 — reported to every rank below
+        err = exc
+    if comm is None or comm.size == 1:
+        if err is None:
+            return
+        if isinstance(err, RunError):
+            raise err
+        raise RunError(f"{phase} failed: {_message(err)}") from err
+    failures = comm.allgather(None if err is None else _message(err))
+    failed = [(rank, msg) for rank, msg in enumerate(failures) if msg is not None]
+    if not failed:
+        return
+    rank, msg = failed[0]
+    text = msg if msg.startswith(phase) else f"{phase} failed on rank {rank}: {msg}"
+    raise RunError(text) from err
+
+
+@contextmanager
+def abort_on_error(comm: Any) -> Iterator[None]:
+    """On a multi-rank run, an exception that escapes prints its rank and traceback and aborts all ranks.
+
+    `RunError` and an instability are raised on every rank alike (collective checks; the DEM runs
+    redundantly on all ranks) and pass through; anything else may have hit one rank only, so the
+    others would wait for it forever.
+    """
+    try:
+        yield
+    except RunError:
+        raise
+    except BaseException as exc:
+        if comm is None or comm.size == 1 or isinstance(exc, SystemExit):
+            raise
+        sys.stderr.write(f"vansfem: rank {comm.rank}: {type(exc).__name__}: {exc}\n"
+                         f"{''.join(traceback.format_exception(exc))}"
+                         "vansfem: aborting every rank (MPI_Abort)\n")
+        sys.stderr.flush()
+        comm.Abort(1)
+        raise

@@ -1,0 +1,480 @@
+"""The fluid of a collapse run behind one interface: none (dry DEM), VANS/DEM (mesoscale), IBM/DEM.
+
+The driver (`vansfem.runs.driver`) talks to a `FluidModel` only:
+
+* ``setup()``: the fluid's initial state with the gate closed (VANS: the hydrostatic steady state of
+  the column at rest; IBM: fluid steps until the fluid carries the grains' buoyancy; dry: nothing);
+* ``advance(n)``: ``n`` steps of ``step_size`` seconds (a fluid step Δt_f with its DEM sub-cycle, or
+  one DEM step when dry);
+* ``record()``: the model's extra columns of the time series (``extra_columns``);
+* ``write(t)``, ``snapshot(t_star)``: a fluid frame, a figure-8 snapshot (`vansfem.runs.figures.Snapshot`
+  on rank 0, None elsewhere or when there is no fluid);
+* ``summary()``, ``timings()``: the model's entries of summary.json;
+* ``finish()``: close its files.
+
+The VANS and IBM models import dolfinx; the dry model does not. Choose one with `make_fluid_model`.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from dem.simulation import SimulationUnstable
+from vansfem.runs.figures import Snapshot
+from vansfem.runs.preparation import CollapseSetup
+from vansfem.runs.scene import PHI_DENSE
+
+__all__ = ["REUSE_TOLERANCE", "DryModel", "FluidModel", "IBMModel", "VANSModel", "fluid_model_name",
+           "make_fluid_model"]
+
+REUSE_TOLERANCE = 0.01
+"""A grain keeps its projection weights while it stays within 0.01 d of where they were computed
+(`Projector(reuse_tolerance=...)`): most of a collapsing column is static at any time; docs/coupling.md
+gives the measured effect."""
+
+
+@runtime_checkable
+class FluidModel(Protocol):
+    """What the collapse driver needs from a fluid model (module docstring)."""
+
+    name: str
+    """"none", "vans" or "ibm"."""
+    extra_columns: tuple[str, ...]
+    """The model's columns of timeseries.csv."""
+    step_size: float
+    """Seconds covered by one step of `advance`."""
+    is_fluid: bool
+    """Whether a step is a fluid step (counted as ``fluid_steps``)."""
+
+    def setup(self) -> None:
+        """The initial state with the gate closed."""
+
+    def advance(self, n: int) -> None:
+        """``n`` steps of ``step_size`` seconds."""
+
+    def record(self) -> dict[str, float]:
+        """The values of ``extra_columns`` now (the same on every rank)."""
+
+    def write(self, t: float) -> None:
+        """A fluid frame at run time t [s] (collective)."""
+
+    def snapshot(self, t_star: float) -> Snapshot | None:
+        """A figure-8 snapshot (rank 0; None elsewhere or without a fluid; collective)."""
+
+    def summary(self) -> dict[str, Any]:
+        """The model's entries of summary.json."""
+
+    def timings(self) -> dict[str, float]:
+        """Wall time split [s]."""
+
+    def finish(self) -> None:
+        """Close the model's files."""
+
+
+def fluid_model_name(scene) -> str:
+    """The fluid model of a scene: "none" (dry), "vans" (model A or B) or "ibm"."""
+    if scene.fluid.model == "ibm":
+        return "ibm"
+    return "vans" if scene.fluid.enabled else "none"
+
+
+class DryModel:
+    """No fluid: the DEM alone, stepped at its own Δt."""
+
+    name = "none"
+    extra_columns: tuple[str, ...] = ()
+    is_fluid = False
+
+    def __init__(self, setup: CollapseSetup, comm: Any = None, out: Path | None = None) -> None:
+        self.sim = setup.sim
+        self.step_size = setup.sim.dt
+        self._dem = 0.0
+
+    def setup(self) -> None:
+        """Nothing to prepare."""
+
+    def advance(self, n: int) -> None:
+        """``n`` DEM steps."""
+        t0 = time.perf_counter()
+        self.sim.step(n)
+        self._dem += time.perf_counter() - t0
+
+    def record(self) -> dict[str, float]:
+        """No extra columns."""
+        return {}
+
+    def write(self, t: float) -> None:
+        """No fluid frame."""
+
+    def snapshot(self, t_star: float) -> Snapshot | None:
+        """No fluid snapshot."""
+        return None
+
+    def summary(self) -> dict[str, Any]:
+        """Nothing beyond the driver's entries."""
+        return {}
+
+    def timings(self) -> dict[str, float]:
+        """The DEM's wall time [s]."""
+        return {"dem": self._dem}
+
+    def finish(self) -> None:
+        """No files."""
+
+
+class VANSModel:
+    """The fluid half of a VANS/DEM collapse (imports dolfinx): the 2D or 3D VANS, projector, coupling."""
+
+    name = "vans"
+    extra_columns = ("mass_residual",)
+    is_fluid = True
+
+    def __init__(self, setup: CollapseSetup, comm: Any, out: Path | None) -> None:
+        import dolfinx_solver  # noqa: F401
+
+        from meshes.collapse import collapse_box_2d, collapse_box_3d
+        from vansfem.coupling.projection import Projector
+        from vansfem.coupling.step import VANSDEMCoupling
+        from vansfem.vans import petsc_options
+        from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure
+        from vansfem.vans.closures import DragLaw, ViscosityLaw
+        from vansfem.vans.solver import VANSSolver
+
+        si, f = setup.si, setup.scene.fluid
+        d = si.d
+        if f.dimension == "2d":
+            tm = collapse_box_2d(comm, si.L_x, si.L_y, f.cell_size * d)
+            gravity = (0.0, -si.g)
+            bcs = [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0)]
+            spanwise = si.L_z
+        else:
+            tm = collapse_box_3d(comm, si.L_x, si.L_y, si.L_z, f.cell_size * d, f.cell_depth * d)
+            gravity = (0.0, -si.g, 0.0)
+            # the fluid is not periodic in z (no periodic constraint in the VANS solver yet): free slip
+            bcs = [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0),
+                   FreeSlip("back"), FreeSlip("front")]
+            spanwise = None
+        viscosity = (ViscosityLaw("constant") if f.viscosity_order == 0
+                     else ViscosityLaw("series", order=f.viscosity_order))
+        # MUMPS with 100 % extra workspace: badly scaled saddle points (a vanishing fluid) need pivoting
+        options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
+        self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
+                                 model=f.model, convection="extrapolated" if f.inertia else "none",
+                                 viscosity=viscosity, particle_element=("DG", 0), solver=options)
+        # centroid rule for the Gaussian weights: DG0 cell averages converge at rate 2 with it and it is
+        # 1.7x cheaper than the degree-2 rule (docs/projection.md)
+        self.projector = Projector(tm.mesh, kernel=f.kernel,
+                                   width=f.kernel_width * d if f.kernel == "gaussian" else None,
+                                   spanwise_depth=spanwise, space="DG0", periodic_lengths=None,
+                                   quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d,
+                                   phi_max=PHI_DENSE, warn=False)
+        self.coupling = VANSDEMCoupling(setup.sim, self.solver, self.projector,
+                                        DragLaw("lacaze", xi=f.drag_exponent), rho_f=si.rho_f,
+                                        eta=si.eta, n_sub=setup.n_sub,
+                                        reynolds_correction=f.reynolds_correction, deps_dt=f.deps_dt)
+        self.sim = setup.sim
+        self.n_sub = setup.n_sub
+        self.num_dofs = self.solver.num_dofs
+        self.step_size = si.dt_fluid
+        self.mesh = tm.mesh
+        self.volume = si.L_x * si.L_y * (si.L_z if f.dimension == "3d" else 1.0)
+        self.out = out
+        self.si = si
+        self.mass_residual = 0.0
+        # most cells above φ_max, at t [s], peak φ, where
+        self.above_phi_max: list = [0, None, None, None]
+        self._writer = None
+
+    def setup(self) -> None:
+        """Project the column at rest and solve the initial (hydrostatic) fluid."""
+        self.coupling.initialise(steady=True)
+
+    def step(self) -> dict[str, Any]:
+        """One fluid step Δt_f with its DEM sub-cycle (returns the coupling's step summary)."""
+        info = self.coupling.step(self.si.dt_fluid)
+        if info["n_above_phi_max"] > self.above_phi_max[0]:
+            # the projected φ above random close packing: said, not clipped
+            self.above_phi_max[:] = [info["n_above_phi_max"], self.sim.time, info["phi_peak"],
+                                     info["phi_peak_location"].tolist()]
+        # fluid volume lost in the step, relative to the volume of the domain
+        self.mass_residual = abs(info["mass_residual"]) * self.si.dt_fluid / self.volume
+        return info
+
+    def advance(self, n: int) -> None:
+        """``n`` fluid steps."""
+        for _ in range(n):
+            self.step()
+
+    def record(self) -> dict[str, float]:
+        """The relative fluid volume lost in the last step."""
+        return {"mass_residual": self.mass_residual}
+
+    def write(self, t: float) -> None:
+        """A VTX frame of u, p, p̃ and ε in ``fluid/`` (all ranks take part)."""
+        if self.out is None:
+            return
+        if self._writer is None:
+            from vansfem.vans.io import VANSWriter
+
+            self._writer = VANSWriter(self.solver, self.out / "fluid", H_i=self.si.H_i, L_y=self.si.L_y)
+        self._writer.write(t)
+
+    def snapshot(self, t_star: float) -> Snapshot | None:
+        """p̃ and u at the P1 dofs (gathered on rank 0) for the figure-8 panels."""
+        from dolfinx import fem
+
+        from vansfem.vans.io import reduced_pressure
+
+        s, si = self.solver, self.si
+        n_own = s.Q.dofmap.index_map.size_local
+        xy = s.Q.tabulate_dof_coordinates()[:n_own, :2]
+        pt = reduced_pressure(s.p.x.array[:n_own], si.rho_f, si.g, si.L_y, si.H_i, xy[:, 1])
+        Vq = fem.functionspace(self.mesh, ("Lagrange", 1, (self.mesh.geometry.dim,)))
+        u1 = fem.Function(Vq)
+        u1.interpolate(s.u)
+        uv = u1.x.array.reshape(-1, self.mesh.geometry.dim)[:n_own, :2]
+        parts = self.mesh.comm.gather((xy, pt, uv), root=0)
+        if self.mesh.comm.rank != 0:
+            return None
+        return (t_star, *(np.concatenate([q[k] for q in parts]) for k in range(3)))
+
+    def summary(self) -> dict[str, Any]:
+        """Dofs, sub-steps, the exchange ledger, the fluid volume balance and φ above φ_max."""
+        led = self.coupling.ledger
+        t_unit = self.si.time_unit
+        a = self.above_phi_max
+        return {"n_fluid_dofs": self.num_dofs, "n_sub": self.n_sub, "dt_fluid": self.si.dt_fluid,
+                "exchange_residual": float(np.abs(led.residual).max() / led.scale),
+                "pressure_lag_relative": float(np.abs(led.pressure_lag).max()
+                                               / max(np.abs(led.pressure_fluid).max(), 1e-300)),
+                "phi_max": PHI_DENSE,
+                "cells_above_phi_max": {"count": a[0], "t_star": None if a[1] is None else a[1] / t_unit,
+                                        "phi_peak": a[2], "where": a[3]}}
+
+    def timings(self) -> dict[str, float]:
+        """The coupling's split: DEM, projection, fluid assembly and solve, interpolation, other [s]."""
+        return dict(self.coupling.timings)
+
+    def finish(self) -> None:
+        """Close the VTX file."""
+        if self._writer is not None:
+            self._writer.close()
+            self._writer = None
+
+
+class IBMModel:
+    """The resolved fluid of an IBM/DEM collapse: a uniform tetrahedral box, periodic in z.
+
+    Walls x = 0, x = L_x and the floor are no-slip, the top y = L_y is traction-free (do-nothing, as the
+    mesoscale demo's p = 0 outlet). Δx ≈ d/resolution on every axis (each side in the nearest whole number
+    of cells, `SIValues.ibm_cells`); the penalty time τ is the scene's (`SIValues.penalty_time`, τ = Δt_f).
+    """
+
+    name = "ibm"
+    extra_columns = ("hydro_force_y",)
+    is_fluid = True
+
+    def __init__(self, setup: CollapseSetup, comm: Any, out: Path | None, warmup_steps: int = 10) -> None:
+        import dolfinx_solver  # noqa: F401
+        from dolfinx import mesh
+
+        from vansfem.ibm.coupling import IBMDEMCoupling
+        from vansfem.ibm.fluid import IBMFlow
+        from vansfem.ibm.indicator import InterfaceModel
+
+        si, f = setup.si, setup.scene.fluid
+        self.si = si
+        self.cells = list(si.ibm_cells)
+        # the DEM's box (L_z is its period) in the nearest whole number of cells Δx per axis
+        upper = np.array([si.L_x, si.L_y, si.L_z])
+        msh = mesh.create_box(comm, [[0.0, 0.0, 0.0], upper.tolist()], self.cells, mesh.CellType.tetrahedron)
+        msh.topology.create_connectivity(2, 3)
+        walls = mesh.locate_entities_boundary(
+            msh, 2, lambda x: np.isclose(x[0], 0.0) | np.isclose(x[0], upper[0]) | np.isclose(x[1], 0.0))
+        # fractional: SOR for the velocity step — with τ = Δt_f its operator is the mass ρ/Δt_f (1 + α)
+        # plus viscosity, a ratio Λ = ρΔx²/(ηΔt_f) ≥ 1 that keeps it well conditioned; measured 2–5× cheaper
+        # per step than GAMG at Λ = 4–10 with mesh-independent counts (docs/ibm.md §8)
+        extra = ({} if f.scheme == "monolithic"
+                 else {"scheme": f.scheme, "petsc_options": {"velocity": {"pc_type": "sor"}}})
+        self.flow = IBMFlow(msh, si.rho_f, si.eta, InterfaceModel.named(f.interface, si.sigma),
+                            dt=si.dt_fluid, penalty_time=si.penalty_time, lower=[0.0, 0.0, 0.0],
+                            upper=upper.tolist(), periodic=(False, False, True), noslip=walls,
+                            gravity=(0.0, -si.g, 0.0), inertia=f.inertia, bdf=2, prefix="ibmcollapse_",
+                            **extra)
+        self.coupling = IBMDEMCoupling(self.flow, setup.sim, substeps=setup.n_sub)
+        self.sim = setup.sim
+        self.n_sub = setup.n_sub
+        self.num_dofs = self.flow.num_dofs()
+        self.step_size = si.dt_fluid
+        self.mesh = msh
+        self.out = out
+        self.warmup_steps = int(warmup_steps)
+        self.load_check: dict[str, float] = {}
+        self._timings = {"coupled_step": 0.0}    # fluid step + DEM sub-cycle + forces
+        self._steps = 0
+        self._writers = None
+
+    def step(self) -> None:
+        """One fluid step Δt_f with its DEM sub-cycle; raises SimulationUnstable on a non-finite force."""
+        cpl = self.coupling
+        t0 = time.perf_counter()
+        cpl.step()
+        self._timings["coupled_step"] += time.perf_counter() - t0
+        self._steps += 1
+        if not np.all(np.isfinite(cpl.force)) or not np.all(np.isfinite(cpl.sim.state.x)):
+            raise SimulationUnstable(f"non-finite force or position after fluid step {cpl.steps}")
+
+    def buoyancy(self) -> float:
+        """ρ g Σ_j V_j^α [N], the buoyancy the fluid gives the grains at rest."""
+        return float(self.si.rho_f * self.si.g * np.sum(self.flow.solid_volumes))
+
+    def setup(self) -> None:
+        """Fluid steps with the gate closed until the fluid carries the grains' buoyancy to 1 %.
+
+        The fluid starts from rest (the first step's DEM sees no buoyancy); at most ``warmup_steps``.
+        Records the load the walls carry against the buoyant weight (``rest_load`` of the summary).
+        """
+        sim = self.sim
+        weight = float(np.sum(sim.state.mass)) * self.si.g
+        loads = []
+        n_warm = 0
+        for n_warm in range(1, self.warmup_steps + 1):
+            self.step()
+            # the walls carry the load: the floor, and by friction the back wall and the gate (Janssen)
+            wf = sim.wall_forces(mean=True)
+            loads.append((-float(sum(f[1] for f in wf.values())), -float(wf["y-"][1])))
+            # Archimedes: step until the fluid carries the buoyancy to 1 %
+            if n_warm >= 4 and abs(float(np.sum(self.coupling.force[:, 1])) / self.buoyancy() - 1) < 0.01:
+                break
+        if not loads:
+            return
+        # averaged over the second half of the warm-up: the contacts ring at t_c ~ Δt_f
+        walls, floor = np.mean(loads[len(loads) // 2:], axis=0)
+        buoy = self.buoyancy()
+        self.load_check = {"wall_load": float(walls), "floor_load": float(floor),
+                           "buoyant_weight": weight - buoy, "weight": weight, "buoyancy": buoy,
+                           "hydro_force_y": float(np.sum(self.coupling.force[:, 1])), "warmup_steps": n_warm}
+
+    def advance(self, n: int) -> None:
+        """``n`` fluid steps."""
+        for _ in range(n):
+            self.step()
+
+    def record(self) -> dict[str, float]:
+        """The vertical hydrodynamic force on all grains [N]."""
+        return {"hydro_force_y": float(np.sum(self.coupling.force[:, 1]))}
+
+    def _p1_fields(self):
+        from dolfinx import fem
+
+        Q1 = fem.functionspace(self.mesh, ("Lagrange", 1))
+        V1 = fem.functionspace(self.mesh, ("Lagrange", 1, (3,)))
+        p = fem.Function(Q1, name="p")
+        p.interpolate(self.flow.w.sub(1).collapse())
+        u1 = fem.Function(V1, name="u")
+        u1.interpolate(self.flow.w.sub(0).collapse())
+        return Q1, p, u1
+
+    def _pressure_offset(self, xyz: np.ndarray, p: np.ndarray) -> float:
+        # the monolithic solve removes the mean of p (docs/ibm.md §3): shift so that p = 0 on the top
+        from mpi4py import MPI
+
+        comm = self.mesh.comm
+        top = np.isclose(xyz[:, 1], self.si.L_y)
+        s = comm.allreduce(float(p[top].sum()), op=MPI.SUM)
+        n = comm.allreduce(int(top.sum()), op=MPI.SUM)
+        return s / max(n, 1)
+
+    def write(self, t: float) -> None:
+        """A VTX frame in ``fluid/``: u (P2) in u.bp, p and α (P1) in fields.bp."""
+        if self.out is None:
+            return
+        from dolfinx import fem
+        from dolfinx.io import VTXWriter
+
+        flow = self.flow
+        if self._writers is None:
+            folder = self.out / "fluid"
+            if self.mesh.comm.rank == 0:
+                folder.mkdir(parents=True, exist_ok=True)
+            self.mesh.comm.barrier()
+            self._u = fem.Function(flow.V, name="u")
+            self._p = fem.Function(fem.functionspace(self.mesh, ("Lagrange", 1)), name="p")
+            self._writers = (VTXWriter(self.mesh.comm, folder / "u.bp", [self._u], engine="BP4"),
+                             VTXWriter(self.mesh.comm, folder / "fields.bp", [self._p, flow.alpha],
+                                       engine="BP4"))
+        self._u.interpolate(flow.w.sub(0).collapse())
+        self._p.interpolate(flow.w.sub(1).collapse())
+        xyz = self._p.function_space.tabulate_dof_coordinates()
+        self._p.x.array[:] -= self._pressure_offset(xyz, self._p.x.array)
+        for w in self._writers:
+            w.write(t)
+
+    def snapshot(self, t_star: float) -> Snapshot | None:
+        """p̃ = p − ρg(L_y − y) and u, averaged over z on the P1 nodes (rank 0), for figure 8."""
+        Q1, p, u1 = self._p1_fields()
+        n_own = Q1.dofmap.index_map.size_local
+        xyz = Q1.tabulate_dof_coordinates()
+        pv = p.x.array - self._pressure_offset(xyz, p.x.array)
+        si = self.si
+        pt = pv - si.rho_f * si.g * (si.L_y - xyz[:, 1])
+        uv = u1.x.array.reshape(-1, 3)
+        comm = self.mesh.comm
+        parts = comm.gather((xyz[:n_own], pt[:n_own], uv[:n_own]), root=0)
+        if comm.rank != 0:
+            return None
+        xyz = np.concatenate([q[0] for q in parts])
+        pt = np.concatenate([q[1] for q in parts])
+        uv = np.concatenate([q[2] for q in parts])
+        key = np.round(xyz[:, :2] / (0.25 * si.dx)).astype(np.int64)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        cnt = np.bincount(inv)
+        xy = np.stack([np.bincount(inv, xyz[:, k]) / cnt for k in range(2)], 1)
+        pm = np.bincount(inv, pt) / cnt
+        um = np.stack([np.bincount(inv, uv[:, k]) / cnt for k in range(2)], 1)
+        return (t_star, xy, pm, um)
+
+    def summary(self) -> dict[str, Any]:
+        """Dofs, cells, sub-steps, the cost per step and the rest load of the warm-up."""
+        return {"n_fluid_dofs": int(self.num_dofs), "cells": self.cells, "n_sub": self.n_sub,
+                "dt_fluid": self.si.dt_fluid, "penalty_number": self.si.penalty_number,
+                "seconds_per_fluid_step": self._timings["coupled_step"] / max(self._steps, 1),
+                "rest_load": self.load_check}
+
+    def timings(self) -> dict[str, float]:
+        """The coupled step's wall time [s]."""
+        return dict(self._timings)
+
+    def finish(self) -> None:
+        """Close the VTX files."""
+        if self._writers is not None:
+            for w in self._writers:
+                w.close()
+            self._writers = None
+
+
+def make_fluid_model(setup: CollapseSetup, comm: Any, out: Path | None, name: str | None = None,
+                     **options: Any) -> FluidModel:
+    """The fluid model of ``setup.scene`` (or ``name``: "none", "vans", "ibm").
+
+    ``options`` go to the model (``warmup_steps`` for IBM). A VANS model on an IBM scene, or the
+    reverse, is refused by name.
+    """
+    scene = setup.scene
+    name = fluid_model_name(scene) if name is None else name
+    own = fluid_model_name(scene)
+    if name not in ("none", "vans", "ibm"):
+        raise ValueError(f"fluid model = {name!r} is out of range: allowed 'none', 'vans' or 'ibm'")
+    if name != own:
+        raise ValueError(f"fluid model = {name!r} is out of range for fluid.model = {scene.fluid.model!r}: "
+                         f"allowed {own!r}")
+    if name == "none":
+        return DryModel(setup, comm, out)
+    if name == "vans":
+        return VANSModel(setup, comm, out)
+    return IBMModel(setup, comm, out, **options)
