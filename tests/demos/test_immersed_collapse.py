@@ -1,10 +1,12 @@
-"""The immersed-collapse demo runs reduced (--quick) on 1 and 2 ranks and ends in its own asserts."""
+"""The immersed-collapse demo: the reduced run (--quick) obeys the physics of a collapse, the full run
+reproduces the seed's mesoscale case as measured (docs/coupling.md), on 1 and 2 ranks."""
 
 import json
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from dem.diagnostics import load_timeseries
@@ -18,8 +20,32 @@ def _check(out: Path, n_ranks: int) -> dict:
     for key in ("runout", "T95", "n_particles", "n_ranks", "wall_time_s", "timings_s", "code_version"):
         assert key in summary
     assert summary["n_ranks"] == n_ranks
+    assert (out / "status").read_text().strip() == "finished"
     series = load_timeseries(out / "timeseries.csv")
-    assert summary["runout"] == series["runout"][-1] > 0.0
+    si = summary["si"]
+    assert summary["runout"] == series["runout"][-1]
+    # The front never recedes: X_f is the foremost grain of the connected pile, and while the column
+    # spreads (the quick run stops at t√(g/H_i) = 1.5, long before rest) the grains at the front move
+    # with the flow; at St = 0.5 (the viscous regime of Courrech du Pont et al. 2003, docs/design.md §2:
+    # the drag, not the grain's inertia, sets its motion) no grain is thrown ahead of the pile to fall
+    # back. A recession would be a grain moving against the flow or leaving the pile: no tolerance.
+    assert np.all(np.diff(series["X_f"]) >= 0.0), np.diff(series["X_f"]).min() / si["d"]
+    assert series["runout"][-1] > series["runout"][0]
+    # Energy: the fluid and the contacts only dissipate. The grains' kinetic energy gained (translation
+    # and rotation) is at most the potential energy released, less the work of lifting the displaced
+    # fluid (the fluid volume in the tank is conserved, so it rises by the volume the grains sink:
+    # a factor 1 − ρ_f/ρ_p), plus the elastic energy the contacts (gate included) gave back:
+    #   E_k + E_rot <= (1 − ρ_f/ρ_p)(E_p⁰ − E_p) + E_el⁰ − E_el,
+    # at every record, to round-off (1e-12 E_p⁰).
+    e_p0 = series["E_p"][0]
+    released = (1.0 - si["rho_f"] / si["rho_p"]) * (e_p0 - series["E_p"])
+    gained = series["E_k"] + series["E_rot"]
+    elastic = series["E_el"][0] - series["E_el"]
+    assert np.all(gained <= released + elastic + 1e-12 * e_p0), ((gained - released - elastic) / e_p0).max()
+    # Fluid volume conserved: the discrete continuity equation holds at every step to the direct
+    # solver's round-off (1e-16 relative; 1e-12 leaves room for the conditioning of the saddle point),
+    # the volume balance of the summary (largest relative volume lost in one step)
+    assert summary["max_mass_residual"] < 1e-12, summary["max_mass_residual"]
     # the scene as run is stored with its SI mapping
     assert (out / "scene.toml").exists() and (out / "si.json").exists()
     assert any((out / "fluid").glob("*.bp"))
@@ -44,3 +70,26 @@ def test_immersed_collapse_quick_two_ranks(tmp_path, run_mpi):
                    capture_output=True, timeout=900, cwd=ROOT)
     # 1 and 2 ranks: the same runout to solver tolerance (relative 1e-6 of L_i)
     assert abs(summary["runout"] - json.loads((serial / "summary.json").read_text())["runout"]) < 1e-6
+
+
+# The seed's mesoscale case as measured (README, docs/coupling.md "Cost": runout 0.925, T95·√(g/H_i) =
+# 22.8 with the projection weight reuse). Tolerances from the measured sensitivities of docs/coupling.md,
+# added (the two numerical choices may shift the front the same way):
+# - runout: halving Δt_f moves the front by at most 0.33 d, the weight reuse by at most 0.45 d, so
+#   |ΔX_f| <= 0.78 d; in runout units (X_f − L_i)/L_i with L_i = 16 d: 0.78/16 = 0.049;
+# - T95: the same two runs moved T95·√(g/H_i) by 1.0 (23.2 → 24.2, Δt_f halved) and 0.4 (23.2 → 22.8,
+#   the reuse): 1.4.
+RUNOUT, RUNOUT_TOL = 0.925, 0.78 / 16.0
+T95, T95_TOL = 22.8, 1.0 + 0.4
+
+
+@pytest.mark.slow
+def test_immersed_collapse_reproduces_the_mesoscale_case(tmp_path):
+    out = tmp_path / "full"
+    proc = subprocess.run([sys.executable, str(DEMO), "--out", str(out)], capture_output=True, text=True,
+                          timeout=3600, cwd=ROOT)
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "at rest"
+    assert abs(summary["runout"] - RUNOUT) <= RUNOUT_TOL, summary["runout"]
+    assert abs(summary["T95"] - T95) <= T95_TOL, summary["T95"]
