@@ -70,7 +70,11 @@ def main(argv: list[str] | None = None) -> int:
     try:
         summary = run_scene(scene, args.out, progress=not args.no_progress)
     except RunError as err:
-        print(f"vansfem: run failed: {err}", file=sys.stderr)
+        # raised alike on every rank (vansfem.runs.failure.collective): said once
+        from mpi4py import MPI
+
+        if MPI.COMM_WORLD.rank == 0:
+            print(f"vansfem: run failed: {err}", file=sys.stderr)
         return 1
     status = summary["status"]
     if status == "at rest" or status.startswith("stopped"):

@@ -30,11 +30,12 @@ from dem.packing import Column, ColumnSpec, prepare_column
 from dem.simulation import Simulation
 from dem.state import ParticleState
 from dem.walls import Domain, PlaneWall
-from vansfem.runs.failure import collective
+from vansfem.runs.failure import collective, inject_fault
 from vansfem.runs.scene import PREPARATION_MINIMUM, GeometryParameters, Scene
 from vansfem.runs.si import SIValues
 
-__all__ = ["CollapseSetup", "contact_model", "parent_scene", "prepare", "prepare_column_checked"]
+__all__ = ["CollapseSetup", "cached_column_path", "column_spec", "contact_model", "parent_scene", "prepare",
+           "prepare_column_checked"]
 
 
 def contact_model(scene: Scene, si: SIValues) -> ContactModel:
@@ -95,6 +96,27 @@ class CollapseSetup:
     parent_length: float = float("nan")
 
 
+def column_spec(scene: Scene) -> tuple[ColumnSpec, ContactModel]:
+    """The column `dem.packing` prepares for ``scene`` (its `parent_scene`) and the contact law."""
+    si = scene.si()
+    parent = parent_scene(scene)
+    contact = contact_model(parent, parent.si())
+    p, g = parent.particles, parent.geometry
+    spec = ColumnSpec(aspect_ratio=g.aspect_ratio, length=g.column_length, depth=g.depth,
+                      phi=p.solid_fraction, diameter=p.diameter, density=p.density,
+                      polydispersity=p.polydispersity, seed=p.seed,
+                      gravity=si.g * (1.0 - si.rho_f / si.rho_p))
+    return spec, contact
+
+
+def cached_column_path(spec: ColumnSpec, contact: ContactModel, cache: bool | str | Path = True) -> Path:
+    """The file `dem.packing.prepare_column` caches this column in (``cache`` as there, not False)."""
+    from dem.packing import DEFAULT_OPTIONS, _cache_key, cache_folder
+
+    folder = cache_folder() if cache is True else Path(cache)
+    return folder / f"column_{_cache_key(spec, contact, dict(DEFAULT_OPTIONS))}.npz"
+
+
 def prepare_column_checked(spec: ColumnSpec, contact: ContactModel, cache: bool | str | Path,
                            log=print) -> Column:
     """`dem.packing.prepare_column`, rebuilding (with a note) a cached column that cannot be read.
@@ -103,10 +125,7 @@ def prepare_column_checked(spec: ColumnSpec, contact: ContactModel, cache: bool 
     column prepared again, which rewrites the cache.
     """
     if cache:
-        from dem.packing import DEFAULT_OPTIONS, _cache_key, cache_folder
-
-        folder = cache_folder() if cache is True else Path(cache)
-        path = folder / f"column_{_cache_key(spec, contact, dict(DEFAULT_OPTIONS))}.npz"
+        path = cached_column_path(spec, contact, cache)
         if path.exists():
             try:
                 Column.load(path)
@@ -139,17 +158,14 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
         relax_time: t√(g/H_i) of relaxation of a cut column, gate closed, under the buoyant weight.
     """
     si = scene.si()
-    parent = parent_scene(scene)
-    contact = contact_model(parent, parent.si())
-    p, g = parent.particles, parent.geometry
-    g_buoyant = si.g * (1.0 - si.rho_f / si.rho_p)
-    spec = ColumnSpec(aspect_ratio=g.aspect_ratio, length=g.column_length, depth=g.depth,
-                      phi=p.solid_fraction, diameter=p.diameter, density=p.density,
-                      polydispersity=p.polydispersity, seed=p.seed, gravity=g_buoyant)
+    spec, contact = column_spec(scene)
+    g = parent_scene(scene).geometry
+    g_buoyant = spec.gravity
     rank = 0 if comm is None else comm.rank
     column = None
     with collective(comm, "column preparation"):
         if rank == 0:
+            inject_fault("column", rank)
             column = prepare_column_checked(spec, contact, cache, log)
     if comm is not None and comm.size > 1:
         column = comm.bcast(column, root=0)
