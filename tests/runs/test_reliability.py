@@ -19,7 +19,9 @@ import pytest
 
 from dem.diagnostics import load_timeseries
 from dem.packing import Column
+from dem.simulation import SimulationUnstable
 from vansfem.runs import driver
+from vansfem.runs.cli import main
 from vansfem.runs.failure import FAULT_ENV, InjectedFault, RunError, collective
 from vansfem.runs.fluid_models import DryModel
 from vansfem.runs.preparation import cached_column_path, column_spec
@@ -53,23 +55,43 @@ def test_short_series_never_crash_the_summary():
     assert runout == 0.2 and np.isnan(T95) and series["X_f"].shape == (1,)
 
 
-def test_instability_in_the_first_steps_ends_with_a_message_and_keeps_the_outputs(tmp_path):
-    # e = 1e-6: the dashpot of the linear law is far outside its range; a grain runs away in the
-    # first record interval (issue 10: formerly a t95 ValueError, rc 1, a traceback and no summary)
-    scene = Scene(name="unstable", geometry=GEOMETRY, contact=ContactParameters(restitution=1e-6),
-                  time=TimeParameters(end_time=0.5), output=OutputParameters(frames=1))
+def test_instability_at_the_first_step_ends_with_a_message_and_keeps_the_outputs(tmp_path, monkeypatch,
+                                                                                  capsys):
+    # the DEM's own detection at the very first step (as "particle 29 runs away" with e = 1e-6 in
+    # issue 10: formerly a t95 ValueError, rc 1, a traceback and no summary)
+    def unstable(self, n):
+        raise SimulationUnstable("simulation unstable at step 1: particle 29 runs away")
+
+    monkeypatch.setattr(DryModel, "advance", unstable)
+    path = tmp_path / "scene.toml"
+    path.write_text(DRY.to_toml())
     out = tmp_path / "out"
-    proc, _ = _cli(scene, tmp_path, "--out", str(out))
-    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
-    assert "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines()[-1].startswith("vansfem: run unstable: ")
+    assert main(["run", str(path), "--out", str(out), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == ["vansfem: run unstable: simulation unstable at step 1: particle 29 "
+                                        "runs away"]
     summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"].startswith("unstable: ") and "runs away" in summary["status"]
-    assert (out / "status").read_text().startswith("unstable: ")
+    assert summary["status"] == "unstable: simulation unstable at step 1: particle 29 runs away"
+    assert (out / "status").read_text().strip() == summary["status"]
     assert np.isnan(summary["T95"]) and summary["t_end_star"] == 0.0
     # everything written so far is kept: the state at the release
     assert load_timeseries(out / "timeseries.csv")["t"].tolist() == [0.0]
     assert (out / "paraview" / "particles.pvd").exists() and (out / "scene.toml").exists()
+
+
+def test_a_contact_law_the_dem_refuses_is_one_line(tmp_path):
+    # e = 1e-6: the linear dashpot far outside its range. Depending on the DEM's checks it is refused
+    # when the Simulation is built (a ValueError naming dt_safety and e) or a grain runs away in the
+    # first steps; either way one line on stderr, rc 1, and no traceback
+    scene = Scene(name="e-tiny", geometry=GEOMETRY, contact=ContactParameters(restitution=1e-6),
+                  time=TimeParameters(end_time=0.5), output=OutputParameters(frames=1))
+    proc, _ = _cli(scene, tmp_path, "--out", str(tmp_path / "out"))
+    assert proc.returncode == 1, proc.stdout[-2000:] + proc.stderr[-2000:]
+    assert "Traceback" not in proc.stderr
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("vansfem:")]
+    assert len(lines) == 1 and lines[0].startswith(("vansfem: run unstable: ", "vansfem: run failed: "))
+    status = (tmp_path / "out" / "status").read_text()
+    assert status.startswith(("unstable: ", "failed: "))
 
 
 def test_every_warning_of_the_run_is_in_the_summary(tmp_path, monkeypatch):
@@ -159,7 +181,7 @@ def test_collective_raises_the_failing_ranks_message_on_every_rank():
         size, rank = 2, 0
 
         def allgather(self, value):
-            return [value, "OSError: disk full"]
+            return [value, ("OSError: disk full", False)]
 
     with pytest.raises(RunError, match="^writing the results failed on rank 1: OSError: disk full$"):
         with collective(TwoRanks(), "writing the results"):

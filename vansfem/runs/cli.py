@@ -13,6 +13,7 @@ the folder's ``status`` says which), 2 invalid scene.
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
 from vansfem.runs.scene import FluidParameters, GeometryParameters, Scene, SceneError, load_scene
@@ -33,10 +34,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="vansfem", description=__doc__,
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = parser.add_subparsers(dest="command", required=True)
-    run = sub.add_parser("run", help="run a scene")
-    run.add_argument("scene", help="scene TOML file")
+    run = sub.add_parser("run", help="run a scene (or resume a run folder)")
+    run.add_argument("scene", nargs="?", default=None, help="scene TOML file (not with --resume)")
     run.add_argument("--out", default=None, help="output folder (default: the scene's output.folder)")
     run.add_argument("--no-progress", action="store_true", help="no progress line")
+    run.add_argument("--checkpoint-every", type=float, default=None, metavar="T",
+                     help="write DIR/checkpoint.npz every T sqrt(H_i/g) of simulated time (SIGINT and "
+                          "SIGTERM write one too)")
+    run.add_argument("--resume", default=None, metavar="DIR",
+                     help="continue the run in folder DIR from its checkpoint (needs nothing else)")
     chk = sub.add_parser("check", help="validate a scene and print its SI values")
     chk.add_argument("scene", help="scene TOML file")
     sub.add_parser("template", help="print the seed's immersed-collapse scene as TOML")
@@ -44,6 +50,17 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "template":
         sys.stdout.write(seed_scene().to_toml())
         return 0
+    if args.command == "run" and (args.resume is None) == (args.scene is None):
+        parser.error("run needs a scene file or --resume DIR (not both)")
+    if args.command == "run" and args.checkpoint_every is not None and not (
+            math.isfinite(args.checkpoint_every) and args.checkpoint_every > 0):
+        parser.error(f"--checkpoint-every = {args.checkpoint_every!r} is out of range: allowed (0, inf) "
+                     "(in sqrt(H_i/g))")
+    if args.command == "run" and args.resume is not None:
+        if args.out is not None or args.checkpoint_every is not None:
+            parser.error("--resume DIR continues that run in DIR with its own options: no --out, "
+                         "--checkpoint-every")
+        return _run(None, args)
     try:
         scene = load_scene(args.scene)
         si = scene.si()
@@ -64,22 +81,39 @@ def main(argv: list[str] | None = None) -> int:
                   f"{c['core_hours']:.3g} core-hours to t sqrt(g/H_i) = {c['end_time']:g} "
                   f"(penalty number {c['penalty_number']:.3g}, dt_f = {c['dt_fluid']:.3g} s)")
         return 0
+    return _run(scene, args)
+
+
+def _run(scene: Scene | None, args: argparse.Namespace) -> int:
+    """``vansfem run``: the driver, its outcome as an exit status and at most one line on stderr."""
+    from mpi4py import MPI
+
+    from vansfem.runs.checkpoint import Interrupted
     from vansfem.runs.driver import run as run_scene
     from vansfem.runs.failure import RunError
 
+    rank0 = MPI.COMM_WORLD.rank == 0
     try:
-        summary = run_scene(scene, args.out, progress=not args.no_progress)
+        summary = run_scene(scene, args.out, progress=not args.no_progress,
+                            checkpoint_every=args.checkpoint_every, resume=args.resume)
     except RunError as err:
         # raised alike on every rank (vansfem.runs.failure.collective): said once
-        from mpi4py import MPI
-
-        if MPI.COMM_WORLD.rank == 0:
+        if rank0:
             print(f"vansfem: run failed: {err}", file=sys.stderr)
         return 1
+    except Interrupted as err:
+        if rank0:
+            print(f"vansfem: {err}", file=sys.stderr)
+        return 128 + err.signum
+    except KeyboardInterrupt:
+        if rank0:
+            print("vansfem: interrupted (no checkpoint)", file=sys.stderr)
+        return 130
     status = summary["status"]
     if status == "at rest" or status.startswith("stopped"):
         return 0
-    print(f"vansfem: run {status}", file=sys.stderr)
+    if rank0:
+        print(f"vansfem: run {status}", file=sys.stderr)
     return 1
 
 

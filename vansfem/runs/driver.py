@@ -20,6 +20,7 @@ one MPI rank ends every rank (`vansfem.runs.failure`). A scene without fluid nev
 from __future__ import annotations
 
 import math
+import signal
 import subprocess
 import time
 import warnings
@@ -31,14 +32,21 @@ import numpy as np
 
 from dem.diagnostics import TimeSeriesRecorder, load_profiles, t95
 from dem.output import ParaViewWriter
-from dem.simulation import SimulationUnstable
+from dem.simulation import Simulation, SimulationUnstable
+from vansfem.runs.checkpoint import (
+    CHECKPOINT_NAME,
+    Interrupted,
+    read_checkpoint,
+    stop_requests,
+    write_checkpoint,
+)
 from vansfem.runs.failure import RunError, abort_on_error, collective, inject_fault
 from vansfem.runs.figures import Snapshot, collapse_figure, pressure_snapshots_figure
 from vansfem.runs.fluid_models import FluidModel, fluid_model_name, make_fluid_model
 from vansfem.runs.outputs import RunFolder
 from vansfem.runs.preparation import CollapseSetup, prepare
 from vansfem.runs.progress import Progress
-from vansfem.runs.scene import Scene
+from vansfem.runs.scene import Scene, SceneError, load_scene
 
 __all__ = ["RECORD_INTERVAL", "WarningLog", "code_version", "collapse_numbers", "is_instability", "run",
            "summary_status"]
@@ -149,6 +157,37 @@ def _rank0_log(rank: int):
     return log
 
 
+def _mpi_max():
+    from mpi4py import MPI
+
+    return MPI.MAX
+
+
+def _stored_options(opt: dict[str, Any]) -> dict[str, Any]:
+    """The options a resumed run takes from its checkpoint (what changes the run's result)."""
+    return {k: opt[k] for k in ("snapshot_times", "fluid_model", "max_steps", "warmup_steps",
+                                "checkpoint_every")}
+
+
+def _restore_recorder(recorder: TimeSeriesRecorder, writer: ParaViewWriter, ckpt: dict[str, Any],
+                      rows: list[dict[str, float]]) -> None:
+    """Put the time series and the ParaView index back as they were at the checkpoint (rank 0).
+
+    The recorder has just truncated both CSV files and written their headers; the checkpoint holds the
+    files as they were, headers included, so they are written again whole (rows appended after the
+    checkpoint by a killed run are dropped: the resumed run records them again).
+    """
+    texts = ckpt["texts"]
+    for fh, text in ((recorder._file, texts["timeseries"]), (recorder._pfile, texts["profiles"])):
+        fh.seek(0)
+        fh.truncate()
+        fh.write(text)
+        fh.flush()
+    recorder.rows = list(rows)
+    writer.frames = [(float(t), str(f)) for t, f in ckpt["driver"]["frames"]]
+    writer._write_pvd()
+
+
 def _describe(model: FluidModel, setup: CollapseSetup) -> str:
     si, sim = setup.si, setup.sim
     if model.name == "none":
@@ -163,34 +202,50 @@ def _describe(model: FluidModel, setup: CollapseSetup) -> str:
 
 
 class _Run:
-    """One run of `run` (the state shared by its phases)."""
+    """One run of `run` (the state shared by its phases); ``ckpt`` a read checkpoint to resume from."""
 
-    def __init__(self, scene: Scene, folder: RunFolder, comm: Any, log, options: dict[str, Any]) -> None:
+    def __init__(self, scene: Scene, folder: RunFolder, comm: Any, log, options: dict[str, Any],
+                 ckpt: dict[str, Any] | None = None) -> None:
         self.scene = scene
         self.folder = folder
         self.comm = comm
         self.rank = comm.rank
         self.log = log
         self.options = options
+        self.ckpt = ckpt
         self.wall0 = time.perf_counter()
+        self.wall_before = 0.0 if ckpt is None else float(ckpt["driver"]["wall_time_s"])
         self.t_release: float | None = None
         self.sim = None
         self.warnings = WarningLog(self._t_star)
+        every = options.get("checkpoint_every")
+        self.next_checkpoint = (math.inf if every is None else
+                                float(ckpt["driver"]["next_checkpoint"]) if ckpt is not None else every)
+        self.in_loop = [False]
 
     def _t_star(self) -> float | None:
         if self.sim is None or self.t_release is None:
             return None
         return (self.sim.time - self.t_release) / self.scene.si().time_unit
 
+    def _wall(self) -> float:
+        """Wall time of the run [s] (the sessions before a resume included)."""
+        return self.wall_before + time.perf_counter() - self.wall0
+
     # -- the phases -----------------------------------------------------------------------------
     def execute(self) -> dict[str, Any]:
         try:
-            with self.warnings:
+            with self.warnings, stop_requests(self.in_loop) as requests:
+                self.requests = requests
                 return self._execute()
         except BaseException as exc:
-            msg = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
-                str(exc) if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
-            self._write_failure(f"failed: {msg}")
+            if isinstance(exc, Interrupted):
+                status = f"interrupted: {exc}"
+            else:
+                msg = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
+                    str(exc) if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
+                status = f"failed: {msg}"
+            self._write_failure(status)
             raise
 
     def _write_failure(self, status: str) -> None:
@@ -200,20 +255,24 @@ class _Run:
         try:
             self.folder.write_json("summary.json", {
                 "scene": self.scene.name, "status": status, "n_ranks": self.comm.size,
-                "wall_time_s": time.perf_counter() - self.wall0, "warnings": self.warnings.items,
+                "wall_time_s": self._wall(), "warnings": self.warnings.items,
                 "code_version": code_version()})
             self.folder.status(status)
         except OSError:
             pass
 
     def _execute(self) -> dict[str, Any]:
-        scene, comm, rank, log, opt = self.scene, self.comm, self.rank, self.log, self.options
+        scene, comm, rank, log, opt, ckpt = (self.scene, self.comm, self.rank, self.log, self.options,
+                                             self.ckpt)
         si = scene.si()
         with collective(comm, "writing the scene"):
             self.folder.write_text("scene.toml", scene.to_toml())
             self.folder.write_json("si.json", si.as_dict())
         log("scene " + scene.name + ": " + ", ".join(f"{k} = {v:.6g}" for k, v in si.as_dict().items()))
-        setup = prepare(scene, comm, log, opt["cache"])
+        # the column and the DEM: a refused input (e.g. a contact law the DEM step cannot integrate) is
+        # one line on every rank
+        with collective(comm, "preparation"):
+            setup = prepare(scene, comm, log, opt["cache"])
         inject_fault("prepare", rank)
         sim = self.sim = setup.sim
         t_unit = si.time_unit
@@ -221,37 +280,57 @@ class _Run:
         model = make_fluid_model(setup, comm, self.folder.path, opt["fluid_model"], **model_options)
         log(_describe(model, setup))
         status = "at rest"
-        try:
-            model.setup()
-        except Exception as exc:
-            if not is_instability(exc):
-                raise
-            status = f"unstable before the release: {exc}"
-        if model.name == "ibm" and model.load_check:
-            lc = model.load_check
-            log(f"at rest after {lc['warmup_steps']} fluid steps, gate closed: the walls carry "
-                f"{lc['wall_load']:.5g} N (floor {lc['floor_load']:.5g} N) against the buoyant weight "
-                f"{lc['buoyant_weight']:.5g} N; the fluid pushes the grains up by "
-                f"{lc['hydro_force_y']:.5g} N (buoyancy rho g sum V^alpha = {lc['buoyancy']:.5g} N)")
-        self.t_release = sim.time
-        sim.remove_wall("gate")
+        loop = LoopState(snaps=list(opt["snapshot_times"]))
+        rows: list[dict[str, float]] = []
+        if ckpt is None:
+            try:
+                model.setup()
+            except Exception as exc:
+                if not is_instability(exc):
+                    raise
+                status = f"unstable before the release: {exc}"
+            if model.name == "ibm" and model.load_check:
+                lc = model.load_check
+                log(f"at rest after {lc['warmup_steps']} fluid steps, gate closed: the walls carry "
+                    f"{lc['wall_load']:.5g} N (floor {lc['floor_load']:.5g} N) against the buoyant weight "
+                    f"{lc['buoyant_weight']:.5g} N; the fluid pushes the grains up by "
+                    f"{lc['hydro_force_y']:.5g} N (buoyancy rho g sum V^alpha = {lc['buoyancy']:.5g} N)")
+            self.t_release = sim.time
+            sim.remove_wall("gate")
+        else:
+            # the gate was lifted before the checkpoint: the same walls, then the saved state over them
+            sim.remove_wall("gate")
+            sim.load_state_dict(ckpt["dem"])
+            model.load_state_dict(ckpt["fluid"])
+            drv = ckpt["driver"]
+            self.t_release = float(drv["t_release"])
+            loop = LoopState(steps=int(drv["steps"]), next_frame=float(drv["next_frame"]),
+                             snaps=[float(t) for t in drv["snaps"]], snapshots=list(ckpt["snapshots"]),
+                             t_output=float(drv["t_output"]))
+            rows = [dict(r) for r in drv["rows"]]
+            for w in drv["warnings"]:
+                self.warnings.items.append(w)
+                self.warnings._seen.add((w["category"], w["message"]))
+            log(f"resumed from {self.folder.path / CHECKPOINT_NAME} at t sqrt(g/H_i) = "
+                f"{rows[-1]['t_star']:.4g} ({loop.steps} steps after the release)")
 
         steps_per_record = max(1, round(RECORD_INTERVAL * t_unit / model.step_size))
-        if steps_per_record * model.step_size > 2.0 * RECORD_INTERVAL * t_unit:
+        if ckpt is None and steps_per_record * model.step_size > 2.0 * RECORD_INTERVAL * t_unit:
             warnings.warn(f"the record interval is one step of {model.step_size / t_unit:.3g} sqrt(H_i/g) "
                           f"(> {2 * RECORD_INTERVAL:g}): X_f(t) and T95 are resolved to that step only",
                           RuntimeWarning, stacklevel=1)
-        loop = LoopState(snaps=list(opt["snapshot_times"]))
         recorder = writer = None
         with collective(comm, "opening the time series"):
             if rank == 0:
+                columns = ("contacts", "E_el", "wall_s", *model.extra_columns)
                 recorder = TimeSeriesRecorder(self.folder.path / "timeseries.csv", setup.geometry,
-                                              extra_columns=("contacts", "E_el", "wall_s",
-                                                             *model.extra_columns))
+                                              extra_columns=columns,
+                                              E_p0=None if ckpt is None else ckpt["driver"]["E_p0"])
                 writer = ParaViewWriter(self.folder.path / "paraview", "particles")
+                if ckpt is not None:
+                    _restore_recorder(recorder, writer, ckpt, rows)
         frame_every = scene.time.end_time * t_unit / max(scene.output.frames, 1)
         bar = Progress(scene.time.end_time, label=scene.name, enabled=opt["progress"] and rank == 0)
-        rows: list[dict[str, float]] = []
 
         def record() -> dict[str, float]:
             t0 = time.perf_counter()
@@ -261,7 +340,7 @@ class _Run:
             if rank == 0:
                 row = recorder.record_state(t_run, sim.state, step=sim.n_steps, contacts=sim.contacts(),
                                             E_el=sim.elastic_energy(),
-                                            wall_s=time.perf_counter() - self.wall0, **extra)
+                                            wall_s=self._wall(), **extra)
             if comm.size > 1:
                 row = comm.bcast(row, root=0)
             rows.append(row)
@@ -277,24 +356,54 @@ class _Run:
             loop.t_output += time.perf_counter() - t0
             return row
 
+        def checkpoint() -> None:
+            with collective(comm, "writing a checkpoint"):
+                fluid_state = model.state_dict()
+                if rank == 0:
+                    driver_state = {
+                        "t_release": self.t_release, "steps": loop.steps, "next_frame": loop.next_frame,
+                        "snaps": loop.snaps, "t_output": loop.t_output, "rows": rows,
+                        "warnings": self.warnings.items, "frames": writer.frames, "E_p0": recorder.E_p0,
+                        "next_checkpoint": self.next_checkpoint, "wall_time_s": self._wall(),
+                        "n_ranks": comm.size, "options": _stored_options(opt)}
+                    texts = {}
+                    for key, path in (("timeseries", recorder.path), ("profiles", recorder.profile_path)):
+                        with open(path, newline="") as fh:      # the csv module's own line ends
+                            texts[key] = fh.read()
+                    write_checkpoint(self.folder.path, driver_state, texts, sim.state_dict(), fluid_state,
+                                     loop.snapshots)
+
         if not status.startswith("unstable"):
-            status = self._march(model, record, rows, loop, bar, steps_per_record)
+            status = self._march(model, record, checkpoint, rows, loop, bar, steps_per_record)
         bar.close(rows[-1]["t_star"] if rows else 0.0)
         if rank == 0:
             recorder.close()
             writer.write_state(sim.time - self.t_release, sim.state)
         return self._finish(setup, model, rows, loop, status)
 
-    def _march(self, model: FluidModel, record, rows, loop: LoopState, bar, steps_per_record: int) -> str:
+    def _stop_requested(self) -> int:
+        """The signal that asks the run to stop (0 if none), agreed by every rank."""
+        signum = self.requests[0] if self.requests else 0
+        if self.comm.size > 1:
+            signum = self.comm.allreduce(signum, op=_mpi_max())
+        return int(signum)
+
+    def _march(self, model: FluidModel, record, checkpoint, rows, loop: LoopState, bar,
+               steps_per_record: int) -> str:
         """Record and advance until at rest, ``time.end_time`` or ``max_steps`` steps; return the status.
 
         At rest: t√(g/H_i) ≥ 2, the front moved < 0.1 d over the last time unit and E_k/E_p⁰ <
-        ``time.rest_energy``. An instability (at the first step too) ends the loop with its message.
+        ``time.rest_energy``. An instability (at the first step too) ends the loop with its message. A
+        checkpoint is written at the first record at or after each multiple of ``checkpoint_every``, and
+        when a signal asks the run to stop (then `Interrupted` is raised).
         """
         scene, sim, d = self.scene, self.sim, self.scene.si().d
         max_steps = self.options["max_steps"]
+        every = self.options.get("checkpoint_every")
         try:
-            row = record()
+            if self.ckpt is None:
+                record()
+            self.in_loop[0] = True
             while True:
                 inject_fault("loop", self.rank)
                 model.advance(steps_per_record)
@@ -304,6 +413,20 @@ class _Run:
                     raise SimulationUnstable(f"kinetic energy is {row['E_k']} at t = {sim.time:.4g} s")
                 t_star = row["t_star"]
                 bar.update(t_star, sim.n_steps)
+                signum = self._stop_requested()
+                if signum and not model.can_checkpoint:
+                    raise Interrupted(f"stopped by {signal.Signals(signum).name} at t sqrt(g/H_i) = "
+                                      f"{t_star:.4g}; no checkpoint ({model.name} runs cannot be resumed "
+                                      "yet)", signum)
+                if signum or t_star >= self.next_checkpoint - 1e-9:
+                    while every is not None and self.next_checkpoint <= t_star + 1e-9:
+                        self.next_checkpoint += every
+                    checkpoint()
+                    if signum:
+                        raise Interrupted(
+                            f"stopped by {signal.Signals(signum).name} at t sqrt(g/H_i) = {t_star:.4g}; "
+                            f"checkpoint written, continue with: vansfem run --resume {self.folder.path}",
+                            signum)
                 back = [r for r in rows if r["t_star"] >= t_star - 1.0]
                 front_still = (max(r["X_f"] for r in back) - min(r["X_f"] for r in back)) < 0.1 * d
                 if t_star >= 2.0 and front_still and row["ek_star"] < scene.time.rest_energy:
@@ -318,6 +441,8 @@ class _Run:
                 raise
             self.log(f"the run went unstable and was stopped; everything written so far is kept: {exc}")
             return f"unstable: {exc}"
+        finally:
+            self.in_loop[0] = False
 
     def _finish(self, setup: CollapseSetup, model: FluidModel, rows, loop: LoopState,
                 status: str) -> dict[str, Any]:
@@ -336,7 +461,7 @@ class _Run:
             if "mass_residual" in series:
                 # the fluid volume balance: the largest relative volume lost in one step
                 extra["max_mass_residual"] = float(np.abs(series["mass_residual"]).max())
-        wall = time.perf_counter() - self.wall0
+        wall = self._wall()
         summary: dict[str, Any] = {
             "scene": scene.name,
             "fluid_model": model.name,
@@ -390,13 +515,16 @@ class _Run:
         self.folder.status(summary_status(status))
 
 
-def run(scene: Scene, out: str | Path | None = None, *, progress: bool = True, cache: bool | str = True,
-        snapshot_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0), fluid_model: str | None = None,
-        max_steps: int | None = None, warmup_steps: int = 10, log=None, comm: Any = None) -> dict[str, Any]:
+def run(scene: Scene | None, out: str | Path | None = None, *, progress: bool = True,
+        cache: bool | str = True, snapshot_times: tuple[float, ...] = (0.5, 1.0, 2.0, 4.0),
+        fluid_model: str | None = None, max_steps: int | None = None, warmup_steps: int = 10, log=None,
+        comm: Any = None, checkpoint_every: float | None = None,
+        resume: str | Path | None = None) -> dict[str, Any]:
     """Run the collapse of ``scene`` to rest (or ``time.end_time``, or ``max_steps``); return the summary.
 
     Args:
-        scene: the validated scene (dry, VANS or IBM; a column below the preparation's minimum is cut).
+        scene: the validated scene (dry, VANS or IBM; a column below the preparation's minimum is cut);
+            None with ``resume``.
         out: output folder (default ``scene.output.folder``).
         progress: print a progress line (rank 0).
         cache: the column cache (see :func:`dem.packing.prepare_column`).
@@ -407,23 +535,60 @@ def run(scene: Scene, out: str | Path | None = None, *, progress: bool = True, c
             the hydrodynamic force on the grains is their buoyancy to 1 %.
         log: a print-like callable (default: print on rank 0).
         comm: the MPI communicator (default COMM_WORLD; mpi4py only, no dolfinx).
+        checkpoint_every: write ``checkpoint.npz`` every this many √(H_i/g) of simulated time, (0, inf);
+            None: only on SIGINT/SIGTERM (`vansfem.runs.checkpoint`).
+        resume: a run folder with a checkpoint: continue that run (its scene.toml, its options; the
+            other arguments but ``progress``, ``cache``, ``log`` and ``comm`` are ignored).
 
     Raises:
-        RunError: on every rank, with a one-line message, when the output folder cannot be written or
-            the column cannot be prepared.
+        RunError: on every rank, with a one-line message, when the output folder cannot be written, the
+            column cannot be prepared or the checkpoint to resume cannot be read.
+        vansfem.runs.checkpoint.Interrupted: SIGINT or SIGTERM stopped the run (after a checkpoint, if
+            the collapse had started).
     """
+    comm = _world() if comm is None else comm
+    rank = comm.rank
+    log = _rank0_log(rank) if log is None else log
+    ckpt = None
+    if resume is not None:
+        folder = RunFolder(resume, rank)
+        ckpt = read_checkpoint(resume)
+        try:
+            scene = load_scene(folder.path / "scene.toml")
+        except SceneError as err:
+            raise RunError(f"cannot resume {str(folder.path)!r}: {err}") from err
+        stored = ckpt["driver"]["options"]
+        snapshot_times, fluid_model = tuple(stored["snapshot_times"]), stored["fluid_model"]
+        max_steps, warmup_steps = stored["max_steps"], stored["warmup_steps"]
+        checkpoint_every = stored["checkpoint_every"]
+        n_saved = int(ckpt["driver"]["n_ranks"])
+        if n_saved != comm.size:
+            raise RunError(f"the checkpoint in {str(folder.path)!r} was written on {n_saved} rank(s): "
+                           f"resume it on as many (mpiexec -n {n_saved})")
+    elif scene is None:
+        raise ValueError("scene = None: allowed a Scene, or resume = a run folder")
     own = fluid_model_name(scene)
     if fluid_model is not None and fluid_model != own:
         raise ValueError(f"fluid_model = {fluid_model!r} is out of range for fluid.model = "
                          f"{scene.fluid.model!r}: allowed {own!r}")
-    comm = _world() if comm is None else comm
-    rank = comm.rank
-    log = _rank0_log(rank) if log is None else log
-    folder = RunFolder(scene.output.folder if out is None else out, rank)
+    if checkpoint_every is not None:
+        if not (isinstance(checkpoint_every, (int, float)) and math.isfinite(checkpoint_every)
+                and checkpoint_every > 0):
+            raise ValueError(f"checkpoint_every = {checkpoint_every!r} is out of range: allowed (0, inf) "
+                             "(in sqrt(H_i/g))")
+        checkpoint_every = float(checkpoint_every)
+    if checkpoint_every is not None or resume is not None:
+        if own != "none":
+            raise RunError(f"checkpoints of {own.upper()} runs are not supported yet (dry runs are)")
+        if not hasattr(Simulation, "state_dict"):
+            raise RunError("checkpoints need dem.simulation.Simulation.state_dict, which this DEM lacks")
+    if resume is None:
+        folder = RunFolder(scene.output.folder if out is None else out, rank)
     options = {"progress": progress, "cache": cache, "snapshot_times": tuple(snapshot_times),
-               "fluid_model": fluid_model, "max_steps": max_steps, "warmup_steps": warmup_steps}
+               "fluid_model": fluid_model, "max_steps": max_steps, "warmup_steps": warmup_steps,
+               "checkpoint_every": checkpoint_every}
     with abort_on_error(comm):
         with collective(comm, "output folder"):
             inject_fault("start", rank)
-            folder.start()
-        return _Run(scene, folder, comm, log, options).execute()
+            folder.start(resume=resume is not None)
+        return _Run(scene, folder, comm, log, options, ckpt).execute()

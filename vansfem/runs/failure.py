@@ -53,8 +53,9 @@ def _message(err: BaseException) -> str:
 def collective(comm: Any, phase: str) -> Iterator[None]:
     """Run a phase; then every rank raises `RunError` if any rank failed in it.
 
-    The failing rank's own exception is chained (``raise RunError(...) from err``). With ``comm`` None
-    or one rank it only turns the exception into a `RunError`, unless it is one already.
+    The failing rank's own exception is chained (``raise RunError(...) from err``); a `RunError` (of a
+    nested phase) keeps its message. With ``comm`` None or one rank it only turns the exception into a
+    `RunError`, unless it is one already.
 
     Args:
         comm: an mpi4py communicator or None.
@@ -71,13 +72,12 @@ def collective(comm: Any, phase: str) -> Iterator[None]:
         if isinstance(err, RunError):
             raise err
         raise RunError(f"{phase} failed: {_message(err)}") from err
-    failures = comm.allgather(None if err is None else _message(err))
-    failed = [(rank, msg) for rank, msg in enumerate(failures) if msg is not None]
+    failures = comm.allgather(None if err is None else (_message(err), isinstance(err, RunError)))
+    failed = [(rank, f) for rank, f in enumerate(failures) if f is not None]
     if not failed:
         return
-    rank, msg = failed[0]
-    text = msg if msg.startswith(phase) else f"{phase} failed on rank {rank}: {msg}"
-    raise RunError(text) from err
+    rank, (msg, said) = failed[0]
+    raise RunError(msg if said else f"{phase} failed on rank {rank}: {msg}") from err
 
 
 @contextmanager

@@ -49,6 +49,8 @@ class FluidModel(Protocol):
     """Seconds covered by one step of `advance`."""
     is_fluid: bool
     """Whether a step is a fluid step (counted as ``fluid_steps``)."""
+    can_checkpoint: bool
+    """Whether `state_dict` and `load_state_dict` restore the model exactly."""
 
     def setup(self) -> None:
         """The initial state with the gate closed."""
@@ -74,6 +76,16 @@ class FluidModel(Protocol):
     def finish(self) -> None:
         """Close the model's files."""
 
+    def state_dict(self) -> dict[str, Any]:
+        """The model's state beyond the DEM (npz-storable arrays and scalars; collective)."""
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Restore a `state_dict` (after construction, instead of `setup`)."""
+
+
+def _no_checkpoint(name: str) -> RuntimeError:
+    return RuntimeError(f"checkpoints of {name} runs are not supported yet (dry runs are)")
+
 
 def fluid_model_name(scene) -> str:
     """The fluid model of a scene: "none" (dry), "vans" (model A or B) or "ibm"."""
@@ -88,6 +100,7 @@ class DryModel:
     name = "none"
     extra_columns: tuple[str, ...] = ()
     is_fluid = False
+    can_checkpoint = True
 
     def __init__(self, setup: CollapseSetup, comm: Any = None, out: Path | None = None) -> None:
         self.sim = setup.sim
@@ -125,6 +138,13 @@ class DryModel:
     def finish(self) -> None:
         """No files."""
 
+    def state_dict(self) -> dict[str, Any]:
+        """Nothing beyond the DEM."""
+        return {}
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Nothing beyond the DEM."""
+
 
 class VANSModel:
     """The fluid half of a VANS/DEM collapse (imports dolfinx): the 2D or 3D VANS, projector, coupling."""
@@ -132,6 +152,7 @@ class VANSModel:
     name = "vans"
     extra_columns = ("mass_residual",)
     is_fluid = True
+    can_checkpoint = False
 
     def __init__(self, setup: CollapseSetup, comm: Any, out: Path | None) -> None:
         import dolfinx_solver  # noqa: F401
@@ -265,6 +286,14 @@ class VANSModel:
             self._writer.close()
             self._writer = None
 
+    def state_dict(self) -> dict[str, Any]:
+        """Not yet: raises."""
+        raise _no_checkpoint("VANS")
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Not yet: raises."""
+        raise _no_checkpoint("VANS")
+
 
 class IBMModel:
     """The resolved fluid of an IBM/DEM collapse: a uniform tetrahedral box, periodic in z.
@@ -277,6 +306,7 @@ class IBMModel:
     name = "ibm"
     extra_columns = ("hydro_force_y",)
     is_fluid = True
+    can_checkpoint = False
 
     def __init__(self, setup: CollapseSetup, comm: Any, out: Path | None, warmup_steps: int = 10) -> None:
         import dolfinx_solver  # noqa: F401
@@ -456,6 +486,14 @@ class IBMModel:
             for w in self._writers:
                 w.close()
             self._writers = None
+
+    def state_dict(self) -> dict[str, Any]:
+        """Not yet: raises."""
+        raise _no_checkpoint("IBM")
+
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Not yet: raises."""
+        raise _no_checkpoint("IBM")
 
 
 def make_fluid_model(setup: CollapseSetup, comm: Any, out: Path | None, name: str | None = None,

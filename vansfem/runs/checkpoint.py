@@ -1,0 +1,143 @@
+"""Checkpoints of a collapse run: the whole state in one file inside the run folder, written atomically.
+
+``vansfem run SCENE --checkpoint-every T`` writes ``checkpoint.npz`` every T √(H_i/g) of simulated time
+(at a record of the time series) and when the run receives SIGINT or SIGTERM; ``vansfem run --resume
+DIR`` continues from the folder alone (its ``scene.toml`` and ``checkpoint.npz``) and ends equal to the
+run that was never stopped.
+
+The file is an ``.npz`` without pickles, written to a temporary name in the same folder and renamed over
+the previous one (``os.replace``: a reader never sees half a checkpoint). Its keys:
+
+* ``format``: `FORMAT`;
+* ``driver``: JSON of the loop (release time, steps, next frame and snapshot times, the recorded rows,
+  the warnings, the ParaView frames, the run's options);
+* ``text.timeseries`` and ``text.profiles``: the two CSV files as they were at the checkpoint (a run
+  killed after it may have appended rows, which the resumed run writes again);
+* ``dem.*``: `dem.simulation.Simulation.state_dict` (positions, velocities, spins, tangential springs,
+  neighbour lists, walls and gate, time, counters);
+* ``fluid.*``: the fluid model's state (``state_dict`` of the model; none for a dry run);
+* ``snap.<k>.<field>``: the figure-8 snapshots taken so far.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from vansfem.runs.failure import RunError
+
+__all__ = ["CHECKPOINT_NAME", "FORMAT", "Interrupted", "read_checkpoint", "stop_requests", "write_checkpoint"]
+
+FORMAT = "vansfem.runs.checkpoint/1"
+CHECKPOINT_NAME = "checkpoint.npz"
+"""The checkpoint's file name inside the run folder."""
+
+
+class Interrupted(RuntimeError):
+    """The run received SIGINT or SIGTERM; ``signum`` says which (a checkpoint may have been written)."""
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
+
+
+def write_checkpoint(folder: Path, driver: dict[str, Any], texts: dict[str, str], dem: dict[str, Any],
+                     fluid: dict[str, Any], snapshots: list) -> Path:
+    """Write the checkpoint into ``folder`` atomically; return its path."""
+    data: dict[str, Any] = {"format": np.array(FORMAT), "driver": np.array(json.dumps(driver, default=float))}
+    data.update({f"text.{k}": np.array(v) for k, v in texts.items()})
+    data.update({f"dem.{k}": v for k, v in dem.items()})
+    data.update({f"fluid.{k}": v for k, v in fluid.items()})
+    for k, (t_star, xy, pt, uv) in enumerate(snapshots):
+        data.update({f"snap.{k}.t_star": np.array(t_star), f"snap.{k}.xy": xy, f"snap.{k}.p": pt,
+                     f"snap.{k}.u": uv})
+    path = folder / CHECKPOINT_NAME
+    tmp = folder / f".{CHECKPOINT_NAME}.tmp{os.getpid()}"
+    try:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+    return path
+
+
+def _value(v: np.ndarray) -> Any:
+    # npz stores scalars and strings as 0-d arrays: give back Python values for those
+    if v.ndim == 0:
+        return v.item() if v.dtype.kind != "U" else str(v)
+    return v
+
+
+def read_checkpoint(folder: str | Path) -> dict[str, Any]:
+    """Read the checkpoint of a run folder.
+
+    Returns:
+        ``driver`` (dict), ``texts`` (dict of str), ``dem`` and ``fluid`` (dicts of arrays and scalars),
+        ``snapshots`` (list of figure-8 snapshots).
+
+    Raises:
+        RunError: no checkpoint in the folder, or one that cannot be read (one line naming the file).
+    """
+    path = Path(folder) / CHECKPOINT_NAME
+    if not path.is_file():
+        raise RunError(f"no checkpoint in {str(folder)!r} (expected {CHECKPOINT_NAME}; write one with "
+                       "vansfem run SCENE --checkpoint-every T)")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            raw = {k: f[k] for k in f.files}
+        if str(raw.get("format")) != FORMAT:
+            raise ValueError(f"format {str(raw.get('format'))!r}, expected {FORMAT!r}")
+        out: dict[str, Any] = {"driver": json.loads(str(raw["driver"])), "texts": {}, "dem": {}, "fluid": {}}
+        snaps: dict[int, dict[str, Any]] = {}
+        for key, value in raw.items():
+            head, _, rest = key.partition(".")
+            if head == "text":
+                out["texts"][rest] = str(value)
+            elif head in ("dem", "fluid"):
+                out[head][rest] = _value(value)
+            elif head == "snap":
+                k, _, name = rest.partition(".")
+                snaps.setdefault(int(k), {})[name] = _value(value)
+        out["snapshots"] = [(float(s["t_star"]), s["xy"], s["p"], s["u"]) for _, s in sorted(snaps.items())]
+        return out
+    except Exception as err:  # noqa: BLE001 — any unreadable checkpoint is one line
+        raise RunError(f"checkpoint {str(path)!r} cannot be read: {type(err).__name__}: {err}") from err
+
+
+@contextmanager
+def stop_requests(active: list[bool]) -> Iterator[list[int]]:
+    """SIGINT and SIGTERM ask the run to stop (the list it yields gets the signal number).
+
+    While ``active[0]`` is True (the time loop, where a checkpoint can be written) a signal only sets
+    the request, which the loop honours at its next record; otherwise it raises `Interrupted` at once.
+    The previous handlers are restored on exit. Outside the main thread nothing is installed.
+    """
+    requests: list[int] = []
+
+    def handler(signum, frame):
+        if active[0]:
+            requests.append(signum)
+        else:
+            raise Interrupted(f"interrupted by {signal.Signals(signum).name} before the collapse started "
+                              "(nothing to resume)", signum)
+
+    try:
+        old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}
+    except ValueError:          # not the main thread
+        old = {}
+    try:
+        yield requests
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
