@@ -181,7 +181,7 @@ def test_collective_raises_the_failing_ranks_message_on_every_rank():
         size, rank = 2, 0
 
         def allgather(self, value):
-            return [value, ("OSError: disk full", False)]
+            return [value, ("OSError: disk full", False, 0)]
 
     with pytest.raises(RunError, match="^writing the results failed on rank 1: OSError: disk full$"):
         with collective(TwoRanks(), "writing the results"):
@@ -199,10 +199,12 @@ def test_a_fault_on_rank_0_alone_ends_every_rank_within_seconds(tmp_path, fault,
     proc, elapsed = _cli(DRY, tmp_path, "--out", str(tmp_path / "out"), env={FAULT_ENV: fault}, mpi=2,
                          timeout=120)
     assert proc.returncode != 0
-    assert message in proc.stderr, proc.stderr[-3000:]
     # a hang would run into the timeout; the run itself takes a few seconds (imports, cached column)
     assert elapsed < 60, elapsed
+    # the marker says why (written by rank 0 before it stops); mpiexec forwards the message too
     assert (tmp_path / "out" / "status").read_text().startswith("failed: ")
+    assert "InjectedFault: fault injected on rank 0" in (tmp_path / "out" / "status").read_text()
+    assert message in proc.stderr, proc.stderr[-3000:]
 
 
 @pytest.mark.mpi

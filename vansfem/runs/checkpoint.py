@@ -31,21 +31,13 @@ from typing import Any
 
 import numpy as np
 
-from vansfem.runs.failure import RunError
+from vansfem.runs.failure import Interrupted, RunError
 
 __all__ = ["CHECKPOINT_NAME", "FORMAT", "Interrupted", "read_checkpoint", "stop_requests", "write_checkpoint"]
 
 FORMAT = "vansfem.runs.checkpoint/1"
 CHECKPOINT_NAME = "checkpoint.npz"
 """The checkpoint's file name inside the run folder."""
-
-
-class Interrupted(RuntimeError):
-    """The run received SIGINT or SIGTERM; ``signum`` says which (a checkpoint may have been written)."""
-
-    def __init__(self, message: str, signum: int) -> None:
-        super().__init__(message)
-        self.signum = signum
 
 
 def write_checkpoint(folder: Path, driver: dict[str, Any], texts: dict[str, str], dem: dict[str, Any],
@@ -116,21 +108,23 @@ def read_checkpoint(folder: str | Path) -> dict[str, Any]:
 
 
 @contextmanager
-def stop_requests(active: list[bool]) -> Iterator[list[int]]:
+def stop_requests(phase: list[str]) -> Iterator[list[int]]:
     """SIGINT and SIGTERM ask the run to stop (the list it yields gets the signal number).
 
-    While ``active[0]`` is True (the time loop, where a checkpoint can be written) a signal only sets
-    the request, which the loop honours at its next record; otherwise it raises `Interrupted` at once.
-    The previous handlers are restored on exit. Outside the main thread nothing is installed.
+    ``phase[0]`` is where the run is: in the time loop ("loop", where a checkpoint can be written) a
+    signal only sets the request, which the loop honours at its next record; before it ("start") or
+    after it ("finish") the signal raises `Interrupted` at once. The previous handlers are restored on
+    exit. Outside the main thread nothing is installed.
     """
     requests: list[int] = []
 
     def handler(signum, frame):
-        if active[0]:
+        if phase[0] == "loop":
             requests.append(signum)
-        else:
-            raise Interrupted(f"interrupted by {signal.Signals(signum).name} before the collapse started "
-                              "(nothing to resume)", signum)
+            return
+        where = ("before the collapse started (nothing to resume)" if phase[0] == "start" else
+                 "while writing the results (the last checkpoint, if any, can be resumed)")
+        raise Interrupted(f"interrupted by {signal.Signals(signum).name} {where}", signum)
 
     try:
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}

@@ -221,7 +221,7 @@ class _Run:
         every = options.get("checkpoint_every")
         self.next_checkpoint = (math.inf if every is None else
                                 float(ckpt["driver"]["next_checkpoint"]) if ckpt is not None else every)
-        self.in_loop = [False]
+        self.phase = ["start"]
 
     def _t_star(self) -> float | None:
         if self.sim is None or self.t_release is None:
@@ -235,7 +235,7 @@ class _Run:
     # -- the phases -----------------------------------------------------------------------------
     def execute(self) -> dict[str, Any]:
         try:
-            with self.warnings, stop_requests(self.in_loop) as requests:
+            with self.warnings, stop_requests(self.phase) as requests:
                 self.requests = requests
                 return self._execute()
         except BaseException as exc:
@@ -403,7 +403,7 @@ class _Run:
         try:
             if self.ckpt is None:
                 record()
-            self.in_loop[0] = True
+            self.phase[0] = "loop"
             while True:
                 inject_fault("loop", self.rank)
                 model.advance(steps_per_record)
@@ -442,7 +442,7 @@ class _Run:
             self.log(f"the run went unstable and was stopped; everything written so far is kept: {exc}")
             return f"unstable: {exc}"
         finally:
-            self.in_loop[0] = False
+            self.phase[0] = "finish"
 
     def _finish(self, setup: CollapseSetup, model: FluidModel, rows, loop: LoopState,
                 status: str) -> dict[str, Any]:

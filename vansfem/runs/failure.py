@@ -19,12 +19,14 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 import traceback
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-__all__ = ["FAULT_ENV", "InjectedFault", "RunError", "abort_on_error", "collective", "inject_fault"]
+__all__ = ["FAULT_ENV", "InjectedFault", "Interrupted", "RunError", "abort_on_error", "collective",
+           "inject_fault"]
 
 FAULT_ENV = "VANSFEM_INJECT_FAULT"
 """Environment variable of the fault injection used by the tests: ``"<phase>@<rank>"``."""
@@ -32,6 +34,17 @@ FAULT_ENV = "VANSFEM_INJECT_FAULT"
 
 class RunError(RuntimeError):
     """A run that cannot go on, with a one-line message meant for the user (raised on every rank)."""
+
+
+class Interrupted(RuntimeError):
+    """The run received SIGINT or SIGTERM; ``signum`` says which (a checkpoint may have been written).
+
+    Raised on every rank alike (the ranks agree on the request at each record, `vansfem.runs.checkpoint`).
+    """
+
+    def __init__(self, message: str, signum: int) -> None:
+        super().__init__(message)
+        self.signum = signum
 
 
 class InjectedFault(RuntimeError):
@@ -46,7 +59,7 @@ def inject_fault(phase: str, rank: int) -> None:
 
 
 def _message(err: BaseException) -> str:
-    return str(err) if isinstance(err, RunError) else f"{type(err).__name__}: {err}"
+    return str(err) if isinstance(err, (RunError, Interrupted)) else f"{type(err).__name__}: {err}"
 
 
 @contextmanager
@@ -69,14 +82,17 @@ def collective(comm: Any, phase: str) -> Iterator[None]:
     if comm is None or comm.size == 1:
         if err is None:
             return
-        if isinstance(err, RunError):
+        if isinstance(err, (RunError, Interrupted)):
             raise err
         raise RunError(f"{phase} failed: {_message(err)}") from err
-    failures = comm.allgather(None if err is None else (_message(err), isinstance(err, RunError)))
+    signum = err.signum if isinstance(err, Interrupted) else 0
+    failures = comm.allgather(None if err is None else (_message(err), isinstance(err, RunError), signum))
     failed = [(rank, f) for rank, f in enumerate(failures) if f is not None]
     if not failed:
         return
-    rank, (msg, said) = failed[0]
+    rank, (msg, said, signum) = failed[0]
+    if signum:       # a signal (mpiexec forwards it to every rank): a stop, not a failure
+        raise Interrupted(str(err) if isinstance(err, Interrupted) else msg, signum) from err
     raise RunError(msg if said else f"{phase} failed on rank {rank}: {msg}") from err
 
 
@@ -84,13 +100,14 @@ def collective(comm: Any, phase: str) -> Iterator[None]:
 def abort_on_error(comm: Any) -> Iterator[None]:
     """On a multi-rank run, an exception that escapes prints its rank and traceback and aborts all ranks.
 
-    `RunError` and an instability are raised on every rank alike (collective checks; the DEM runs
-    redundantly on all ranks) and pass through; anything else may have hit one rank only, so the
+    `RunError` and `Interrupted` are raised on every rank alike (collective checks, the agreed stop
+    request) and pass through, as an instability does (the loop ends on it, the DEM runs redundantly on
+    all ranks); anything else may have hit one rank only, so the
     others would wait for it forever.
     """
     try:
         yield
-    except RunError:
+    except (RunError, Interrupted):
         raise
     except BaseException as exc:
         if comm is None or comm.size == 1 or isinstance(exc, SystemExit):
@@ -99,5 +116,8 @@ def abort_on_error(comm: Any) -> Iterator[None]:
                          f"{''.join(traceback.format_exception(exc))}"
                          "vansfem: aborting every rank (MPI_Abort)\n")
         sys.stderr.flush()
+        # mpiexec forwards the ranks' output asynchronously and MPI_Abort kills at once: a moment for
+        # the message to reach the terminal
+        time.sleep(0.5)
         comm.Abort(1)
         raise
