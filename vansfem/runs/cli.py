@@ -6,8 +6,11 @@ preparation builds is cut from a larger one); ``check`` validates and prints the
 runs; for an IBM scene also the cost estimate of `vansfem.runs.scene.ibm_cost`); ``template`` prints the
 seed's immersed-collapse scene as TOML, a starting point to edit.
 
+``run --checkpoint-every T`` writes a checkpoint every T √(H_i/g) (SIGINT/SIGTERM write one too), ``run
+--resume DIR`` continues the run of folder DIR from it (`vansfem.runs.checkpoint`).
+
 Exit status of ``run``: 0 at rest or stopped at the end time, 1 unstable or failed (one line on stderr,
-the folder's ``status`` says which), 2 invalid scene.
+the folder's ``status`` says which), 2 invalid scene, 130/143 stopped by SIGINT/SIGTERM.
 """
 
 from __future__ import annotations
