@@ -151,3 +151,25 @@ def test_fluid_checkpoints_are_refused_before_the_run(tmp_path):
     assert proc.stderr.strip() == ("vansfem: run failed: checkpoints of VANS runs are not supported yet "
                                    "(dry runs are)")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_signal_during_the_preparation_stops_the_run_after_it(tmp_path):
+    # an empty column cache: the column is prepared (numba kernels, several seconds); the handler only
+    # records the signal (raising inside a kernel would surface as a SystemError), the run stops at
+    # the end of the preparation with one line
+    scene = _scene(tmp_path, 1.0)
+    out = tmp_path / "out"
+    env = dict(os.environ, PYTHONPATH=str(ROOT), VANSFEM_CACHE=str(tmp_path / "cache"))
+    proc = subprocess.Popen(_cmd(str(scene), "--out", str(out)), cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, env=env)
+    deadline = time.time() + 120
+    while time.time() < deadline and not (out / "si.json").exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=300)
+    assert proc.returncode == 143, err
+    assert "Traceback" not in err
+    assert err.strip().splitlines()[-1] == ("vansfem: interrupted by SIGTERM before the collapse started "
+                                            "(nothing to resume)")
+    assert (out / "status").read_text().startswith("interrupted: ")
+    assert not (out / "timeseries.csv").exists()

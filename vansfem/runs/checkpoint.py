@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -111,20 +112,24 @@ def read_checkpoint(folder: str | Path) -> dict[str, Any]:
 def stop_requests(phase: list[str]) -> Iterator[list[int]]:
     """SIGINT and SIGTERM ask the run to stop (the list it yields gets the signal number).
 
-    ``phase[0]`` is where the run is: in the time loop ("loop", where a checkpoint can be written) a
-    signal only sets the request, which the loop honours at its next record; before it ("start") or
-    after it ("finish") the signal raises `Interrupted` at once. The previous handlers are restored on
+    A signal only records the request: raising from the handler inside a numba kernel (the DEM, the
+    column preparation) would surface as a ``SystemError``. The driver honours it at its next check: a
+    record of the time loop (``phase[0] == "loop"``: after a checkpoint), the end of the preparation
+    (``"start"``); while the results are written (``"finish"``) the run completes. A second signal
+    before the first is honoured raises `Interrupted` at once. The previous handlers are restored on
     exit. Outside the main thread nothing is installed.
     """
     requests: list[int] = []
 
     def handler(signum, frame):
-        if phase[0] == "loop":
-            requests.append(signum)
-            return
-        where = ("before the collapse started (nothing to resume)" if phase[0] == "start" else
-                 "while writing the results (the last checkpoint, if any, can be resumed)")
-        raise Interrupted(f"interrupted by {signal.Signals(signum).name} {where}", signum)
+        name = signal.Signals(signum).name
+        if requests and phase[0] != "finish":
+            raise Interrupted(f"interrupted by a second {name} (no checkpoint)", signum)
+        requests.append(signum)
+        if phase[0] == "start":
+            sys.stderr.write(f"vansfem: {name} received: stopping once the preparation step ends "
+                             f"({name} again to stop at once)\n")
+            sys.stderr.flush()
 
     try:
         old = {s: signal.signal(s, handler) for s in (signal.SIGINT, signal.SIGTERM)}

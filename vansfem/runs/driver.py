@@ -40,7 +40,7 @@ from vansfem.runs.checkpoint import (
     stop_requests,
     write_checkpoint,
 )
-from vansfem.runs.failure import RunError, abort_on_error, collective, inject_fault
+from vansfem.runs.failure import RunError, abort_on_error, collective, inject_fault, unwrap_interrupt
 from vansfem.runs.figures import Snapshot, collapse_figure, pressure_snapshots_figure
 from vansfem.runs.fluid_models import FluidModel, fluid_model_name, make_fluid_model
 from vansfem.runs.outputs import RunFolder
@@ -239,13 +239,15 @@ class _Run:
                 self.requests = requests
                 return self._execute()
         except BaseException as exc:
-            if isinstance(exc, Interrupted):
-                status = f"interrupted: {exc}"
-            else:
-                msg = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
-                    str(exc) if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
-                status = f"failed: {msg}"
-            self._write_failure(status)
+            stop = unwrap_interrupt(exc)        # a second signal inside a numba kernel
+            if isinstance(stop, Interrupted):
+                self._write_failure(f"interrupted: {stop}")
+                if stop is exc:
+                    raise
+                raise stop from None
+            msg = "interrupted" if isinstance(exc, KeyboardInterrupt) else (
+                str(exc) if isinstance(exc, RunError) else f"{type(exc).__name__}: {exc}")
+            self._write_failure(f"failed: {msg}")
             raise
 
     def _write_failure(self, status: str) -> None:
@@ -273,6 +275,7 @@ class _Run:
         # one line on every rank
         with collective(comm, "preparation"):
             setup = prepare(scene, comm, log, opt["cache"])
+        self._stop_before_start()
         inject_fault("prepare", rank)
         sim = self.sim = setup.sim
         t_unit = si.time_unit
@@ -295,6 +298,7 @@ class _Run:
                     f"{lc['wall_load']:.5g} N (floor {lc['floor_load']:.5g} N) against the buoyant weight "
                     f"{lc['buoyant_weight']:.5g} N; the fluid pushes the grains up by "
                     f"{lc['hydro_force_y']:.5g} N (buoyancy rho g sum V^alpha = {lc['buoyancy']:.5g} N)")
+            self._stop_before_start()
             self.t_release = sim.time
             sim.remove_wall("gate")
         else:
@@ -380,6 +384,13 @@ class _Run:
             recorder.close()
             writer.write_state(sim.time - self.t_release, sim.state)
         return self._finish(setup, model, rows, loop, status)
+
+    def _stop_before_start(self) -> None:
+        """Raise `Interrupted` (on every rank) if a signal came before the gate opened."""
+        signum = self._stop_requested()
+        if signum:
+            raise Interrupted(f"interrupted by {signal.Signals(signum).name} before the collapse started "
+                              "(nothing to resume)", signum)
 
     def _stop_requested(self) -> int:
         """The signal that asks the run to stop (0 if none), agreed by every rank."""

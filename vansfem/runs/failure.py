@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from typing import Any
 
 __all__ = ["FAULT_ENV", "InjectedFault", "Interrupted", "RunError", "abort_on_error", "collective",
-           "inject_fault"]
+           "inject_fault", "unwrap_interrupt"]
 
 FAULT_ENV = "VANSFEM_INJECT_FAULT"
 """Environment variable of the fault injection used by the tests: ``"<phase>@<rank>"``."""
@@ -58,6 +58,13 @@ def inject_fault(phase: str, rank: int) -> None:
         raise InjectedFault(f"fault injected on rank {rank} at {phase} ({FAULT_ENV}={spec})")
 
 
+def unwrap_interrupt(exc: BaseException) -> BaseException:
+    """The `Interrupted` a signal handler raised inside a numba kernel (which surfaces as a SystemError)."""
+    if isinstance(exc, SystemError) and isinstance(exc.__context__, Interrupted):
+        return exc.__context__
+    return exc
+
+
 def _message(err: BaseException) -> str:
     return str(err) if isinstance(err, (RunError, Interrupted)) else f"{type(err).__name__}: {err}"
 
@@ -78,7 +85,7 @@ def collective(comm: Any, phase: str) -> Iterator[None]:
     try:
         yield
     except Exception as exc:  # noqa: BLE001 — reported to every rank below
-        err = exc
+        err = unwrap_interrupt(exc)
     if comm is None or comm.size == 1:
         if err is None:
             return
@@ -110,6 +117,8 @@ def abort_on_error(comm: Any) -> Iterator[None]:
     except (RunError, Interrupted):
         raise
     except BaseException as exc:
+        if isinstance(unwrap_interrupt(exc), Interrupted):
+            raise unwrap_interrupt(exc) from None
         if comm is None or comm.size == 1 or isinstance(exc, SystemExit):
             raise
         sys.stderr.write(f"vansfem: rank {comm.rank}: {type(exc).__name__}: {exc}\n"
