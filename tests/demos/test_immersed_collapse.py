@@ -72,15 +72,19 @@ def test_immersed_collapse_quick_two_ranks(tmp_path, run_mpi):
     assert abs(summary["runout"] - json.loads((serial / "summary.json").read_text())["runout"]) < 1e-6
 
 
-# The seed's mesoscale case as measured (README, docs/coupling.md "Cost": runout 0.925, T95·√(g/H_i) =
-# 22.8 with the projection weight reuse). Tolerances from the measured sensitivities of docs/coupling.md,
-# added (the two numerical choices may shift the front the same way):
+# The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank, the cached column)
+# gives runout 0.9435 and T95·√(g/H_i) = 24.270, at rest at t√(g/H_i) = 32.0 after 1,600 fluid steps,
+# with the code before the one driver (3807f67) and after it alike. The README's 0.925 and 22.8 (and
+# docs/coupling.md "Cost") were measured on an older state of the code: the runout agrees within the
+# tolerance below, T95 does not (1.47 against 1.4), so those numbers are stale and this test guards
+# the current ones. Tolerances from the measured sensitivities of docs/coupling.md, added (the two
+# numerical choices may shift the front the same way):
 # - runout: halving Δt_f moves the front by at most 0.33 d, the weight reuse by at most 0.45 d, so
 #   |ΔX_f| <= 0.78 d; in runout units (X_f − L_i)/L_i with L_i = 16 d: 0.78/16 = 0.049;
 # - T95: the same two runs moved T95·√(g/H_i) by 1.0 (23.2 → 24.2, Δt_f halved) and 0.4 (23.2 → 22.8,
 #   the reuse): 1.4.
-RUNOUT, RUNOUT_TOL = 0.925, 0.78 / 16.0
-T95, T95_TOL = 22.8, 1.0 + 0.4
+RUNOUT, RUNOUT_TOL = 0.9435, 0.78 / 16.0
+T95, T95_TOL = 24.27, 1.0 + 0.4
 
 
 @pytest.mark.slow
