@@ -361,11 +361,11 @@ def compare_closures(scene: Any, closures: Sequence[str | Mapping[str, Any]], ou
             from dem.diagnostics import load_timeseries
 
             ts = load_timeseries(folder / "timeseries.csv")
-            si = summary.get("si") or sc.si()
+            si = sc.si()
             row.update(runout=float(ts["runout"][-1]), xg_star=float(ts["xg_star"][-1]),
-                       yg_star=float(ts["yg_star"][-1]), **{"X_f/L_i": float(ts["X_f"][-1] / si["L_i"])})
+                       yg_star=float(ts["yg_star"][-1]), **{"X_f/L_i": float(ts["X_f"][-1] / si.L_i)})
             series[label] = (ts["t_star"], ts["runout"])
-            x_f[label] = (ts["t_star"], ts["X_f"] / si["d"])
+            x_f[label] = (ts["t_star"], ts["X_f"] / si.d)
         rows.append(row)
     if rank == 0:
         t_ref, x_ref = x_f[labels[0]]

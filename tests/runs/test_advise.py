@@ -66,7 +66,7 @@ def test_advise_reynolds_scales_against_closed_forms():
     assert small["re_terminal"] == pytest.approx(648e-8 / 9 / 17.28, rel=1e-3)
     # St is the seed's (docs/design.md §2): the scene's SI values give it back
     si = _scene(st, r).si()
-    st_back = stokes_number(si["rho_p"], si["rho_f"], si["eta"], si["d"], si["g"])
+    st_back = stokes_number(si.rho_p, si.rho_f, si.eta, si.d, si.g)
     assert st_back == pytest.approx(st, rel=1e-12)
 
 

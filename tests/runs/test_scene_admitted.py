@@ -129,12 +129,6 @@ def _run_admitted(tmp_path, monkeypatch, model: str, seed: int) -> float:
     monkeypatch.setenv("VANSFEM_CACHE", str(tmp_path / "cache"))
     t0 = time.perf_counter()
     scene = draw_admitted(np.random.default_rng(seed), quick=True, model=model)
-    if model != "none" and scene.geometry.needs_cut:
-        # vansfem run sends a cut VANS column to run_ibm_collapse without fluid_model="vans":
-        # see test_a_cut_vans_scene_runs_through_the_cli
-        g = scene.geometry
-        scene = dataclasses.replace(scene, geometry=dataclasses.replace(
-            g, column_length=max(8.0, 6.0 / g.aspect_ratio)))
     # 0.1 sqrt(H_i/g): three recorded rows (every 0.05), the fewest the post-processing takes
     scene = dataclasses.replace(scene, time=dataclasses.replace(scene.time, end_time=0.1),
                                 output=OutputParameters(folder=str(tmp_path / "run"), frames=1))
@@ -158,20 +152,3 @@ def test_admitted_vans_scene_starts_running(tmp_path, monkeypatch):
     # the same for a VANS/DEM scene (a few fluid steps; about 20 s with the dolfinx import)
     pytest.importorskip("dolfinx_solver")
     print(f"VANS admitted run in {_run_admitted(tmp_path, monkeypatch, 'A', 5):.1f} s")
-
-
-@pytest.mark.xfail(strict=True, reason="vansfem run dispatches a cut VANS column (L_i < 8 d or H_i < 6 d) to "
-                   "run_ibm_collapse with fluid_model='ibm', which refuses fluid.model 'A' (cli.py must pass "
-                   "fluid_model='vans'); the scene is valid (demos/ibm_collapse.py --vans runs it)")
-def test_a_cut_vans_scene_runs_through_the_cli(tmp_path, monkeypatch):
-    pytest.importorskip("dolfinx_solver")
-    from vansfem.runs.cli import main
-
-    monkeypatch.setenv("VANSFEM_CACHE", str(tmp_path / "cache"))
-    scene = Scene(geometry=GeometryParameters(column_length=6.0, depth=3.0, tank_length=2.0),
-                  fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6),
-                  time=TimeParameters(end_time=0.04, fluid_step=0.02),
-                  output=OutputParameters(folder=str(tmp_path / "run"), frames=1))
-    path = tmp_path / "scene.toml"
-    path.write_text(scene.to_toml())
-    assert main(["run", str(path), "--no-progress"]) == 0

@@ -38,8 +38,8 @@ class FakeRun:
             w = csv.writer(f)
             w.writerow(["t", "t_star", "X_f", "runout", "xg_star", "yg_star"])
             for ts in t_star:
-                x_f = si["L_i"] * (1 + c * ts)
-                w.writerow([ts * si["time_unit"], ts, x_f, c * ts, 0.5 * c * ts, -c * ts])
+                x_f = si.L_i * (1 + c * ts)
+                w.writerow([ts * si.time_unit, ts, x_f, c * ts, 0.5 * c * ts, -c * ts])
         return {"status": "at rest", "T95": 0.95 * scene.time.end_time, "wall_time_s": 1.5,
                 "fluid_steps": 25, "si": si}
 

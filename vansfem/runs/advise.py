@@ -209,9 +209,9 @@ def advise(scene: Any) -> Advice:
     """
     si = scene.si()
     model = _fluid_key(scene, "model") or "none"
-    dry = model == "none" or si.get("rho_f", 0.0) <= 0.0
-    st = math.inf if dry else float(si["St"])
-    r = math.inf if dry else float(si["r"])
+    dry = model == "none" or (si.rho_f or 0.0) <= 0.0
+    st = math.inf if dry else float(si.St)
+    r = math.inf if dry else float(si.r)
     regime = regime_of(st, r)
     if dry:      # no fluid: no Reynolds number, no terms
         re = dict.fromkeys(("re_viscous", "re_free_fall", "re_terminal", "re_p"), 0.0)
@@ -219,9 +219,9 @@ def advise(scene: Any) -> Advice:
     else:
         re = expected_reynolds(st, r)
         re_col = min(_column_reynolds(scene, st, r), re["re_free_fall"])
-        g_red = si["g"] * (si["rho_p"] - si["rho_f"]) / si["rho_p"]
-        v_t = re["re_terminal"] * si["eta"] / (si["rho_f"] * si["d"])
-        re_h = si["rho_f"] * min(math.sqrt(g_red * si["H_i"]), v_t) * si["H_i"] / si["eta"]
+        g_red = si.g * (si.rho_p - si.rho_f) / si.rho_p
+        v_t = re["re_terminal"] * si.eta / (si.rho_f * si.d)
+        re_h = si.rho_f * min(math.sqrt(g_red * si.H_i), v_t) * si.H_i / si.eta
         terms = _terms(scene, model, st, r, regime, re_col, re_h)
     return Advice(stokes=st, density_ratio=r, regime=regime, near=_near(st, r, ST_C, R_C),
                   re_single=re["re_p"], re_column_grain=re_col, re_terminal=re["re_terminal"],

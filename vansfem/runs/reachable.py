@@ -209,10 +209,10 @@ def initial_phi_peak(scene: Any, cache: bool | str = True) -> dict[str, Any]:
         raise ValueError("initial_phi_peak measures the 2D spanwise-averaged mode only")
     setup = prepare(scene, None, log=lambda *_: None, cache=cache)
     si = setup.si
-    d = si["d"]
-    tm = collapse_box_2d(MPI.COMM_SELF, si["L_x"], si["L_y"], f.cell_size * d)
+    d = si.d
+    tm = collapse_box_2d(MPI.COMM_SELF, si.L_x, si.L_y, f.cell_size * d)
     width = f.kernel_width * d if f.kernel == "gaussian" else None
-    projector = Projector(tm.mesh, kernel=f.kernel, width=width, spanwise_depth=si["L_z"], space="DG0",
+    projector = Projector(tm.mesh, kernel=f.kernel, width=width, spanwise_depth=si.L_z, space="DG0",
                           quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d, phi_max=PHI_DENSE,
                           warn=False)
     st = setup.sim.state

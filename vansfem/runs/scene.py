@@ -28,8 +28,12 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BeforeValidator, Field
 
+from vansfem.coupling.stability import STABILITY_FACTOR
+from vansfem.coupling.stability import relaxation_time as _relaxation_time
 from vansfem.runs import limits
 from vansfem.runs.schema import Int, Real, SceneError, check, section
+from vansfem.runs.si import SIValues
+from vansfem.vans.closures import DragLaw
 
 __all__ = [
     "ContactParameters",
@@ -60,20 +64,20 @@ def viscosity_from_stokes(st: float, rho_p: float, rho_f: float, d: float, g: fl
     return math.sqrt(rho_p * (rho_p - rho_f) * g * d**3) / (18.0 * math.sqrt(2.0) * st)
 
 
-COUPLING_STABILITY = 0.25
-"""Δt_f ≤ 0.25 τ_p: the measured stability bound of the VANS/DEM coupling (docs/coupling.md)."""
+COUPLING_STABILITY = STABILITY_FACTOR
+"""Δt_f ≤ 0.25 τ_p: the stability bound of the VANS/DEM coupling, owned by vansfem.coupling.stability."""
 
 PHI_DENSE = 0.64
 """Random close packing: the densest φ a collapse reaches, where τ_p is smallest."""
 
 
 def relaxation_time(rho_p: float, d: float, eta: float, phi: float, xi: float, model: str = "A") -> float:
-    """Particle relaxation time τ_p = m/β_i = ρ_p d²/(18η) (1 − φ)^ξ under the drag (3.1) [s].
+    """Particle relaxation time τ_p = m/β_i under the drag (3.1) of exponent ξ [s].
 
-    In model B the grains feel β/ε, so τ_p is smaller by the factor ε = 1 − φ.
+    The drag law's own τ_p (`vansfem.coupling.stability.relaxation_time` of ``DragLaw("lacaze", xi)``):
+    ρ_p d²/(18η) (1 − φ)^ξ, smaller by ε = 1 − φ in model B.
     """
-    tau = rho_p * d**2 / (18.0 * eta) * (1.0 - phi) ** xi
-    return tau * (1.0 - phi) if model == "B" else tau
+    return _relaxation_time(DragLaw("lacaze", xi=xi), rho_p, d, eta, phi, model)
 
 
 def loosest_solid_fraction(friction: float) -> float:
@@ -416,13 +420,6 @@ class Scene:
                 f"the preparation tolerance, docs/reliability.md); {hint}")
         g = self.geometry
         if not f.enabled:
-            if g.needs_cut:
-                need = max(PREPARATION_MINIMUM[0], PREPARATION_MINIMUM[1] / g.aspect_ratio)
-                raise SceneError(
-                    f"geometry.column_length = {g.column_length!r} is out of range for fluid.model = 'none' "
-                    f"with geometry.aspect_ratio = {g.aspect_ratio:g}: allowed [{need:.4g}, 200] (L_i/d >= 8 "
-                    f"and H_i/d >= 6, the smallest column dem.packing prepares; only the IBM and VANS "
-                    f"runner, vansfem.runs.ibm_collapse, cuts a smaller column from a larger one)")
             return
         if f.density is not None and f.density >= p.density:
             raise SceneError(
@@ -461,44 +458,41 @@ class Scene:
                              f"[0.25, {lz:g}] d (the periodic depth)")
 
     # -- the SI mapping -------------------------------------------------------------------------
-    def si(self) -> dict[str, float]:
-        """All SI values of the run (the mapping printed and stored with every run)."""
+    def si(self) -> SIValues:
+        """All SI values of the run (the record printed and stored with every run, `SIValues`)."""
         g, p, f = self.geometry, self.particles, self.fluid
         d = p.diameter
-        out: dict[str, float] = {"d": d, "g": self.gravity}
-        out["L_i"] = g.column_length * d
-        out["H_i"] = g.aspect_ratio * out["L_i"]
-        out["L_x"] = g.tank_length * out["L_i"]
-        out["L_y"] = g.tank_height * out["L_i"]
-        out["L_z"] = g.depth * d
+        L_i = g.column_length * d
+        H_i = g.aspect_ratio * L_i
+        rho_p = p.density
+        St = r = None
         if f.enabled:
-            rho_p = p.density
             if f.density is not None:
                 rho_f, eta = f.density, f.viscosity
             else:
                 rho_f = rho_p / f.density_ratio**2
                 eta = viscosity_from_stokes(f.stokes, rho_p, rho_f, d, self.gravity)
-            out.update(rho_p=rho_p, rho_f=rho_f, eta=eta)
-            out["St"] = stokes_number(rho_p, rho_f, eta, d, self.gravity)
-            out["r"] = math.sqrt(rho_p / rho_f)
+            St = stokes_number(rho_p, rho_f, eta, d, self.gravity)
+            r = math.sqrt(rho_p / rho_f)
         else:
-            out.update(rho_p=p.density, rho_f=0.0, eta=0.0)
-        if out["rho_p"] <= out["rho_f"]:
-            raise SceneError(f"rho_p = {out['rho_p']:g} kg/m^3 must exceed rho_f = {out['rho_f']:g}")
-        out["time_unit"] = math.sqrt(out["H_i"] / self.gravity)
-        out["dt_fluid"] = self.time.fluid_step * out["time_unit"]
-        out["t_end"] = self.time.end_time * out["time_unit"]
+            rho_f, eta = 0.0, 0.0
+        if rho_p <= rho_f:
+            raise SceneError(f"rho_p = {rho_p:g} kg/m^3 must exceed rho_f = {rho_f:g}")
+        time_unit = math.sqrt(H_i / self.gravity)
+        dt_fluid = self.time.fluid_step * time_unit
+        ibm: dict[str, float] = {}
         if f.model == "ibm":
             dx = d / f.resolution
-            out["dx"] = dx
-            out["sigma"] = f.sigma_over_d * d
-            out["contact_length"] = out["sigma"] if f.interface == "Ro" else 0.0
-            visc = out["rho_f"] * dx**2 / out["eta"]            # ρΔx²/η: the viscous time of one cell
+            sigma = f.sigma_over_d * d
+            visc = rho_f * dx**2 / eta                          # ρΔx²/η: the viscous time of one cell
             if f.penalty_number is not None:
-                out["dt_fluid"] = visc / f.penalty_number       # τ = Δt_f (seed (1.3))
-            out["penalty_time"] = out["dt_fluid"]
-            out["penalty_number"] = visc / out["dt_fluid"]
-        return out
+                dt_fluid = visc / f.penalty_number              # τ = Δt_f (seed (1.3))
+            ibm = {"dx": dx, "sigma": sigma, "contact_length": sigma if f.interface == "Ro" else 0.0,
+                   "penalty_time": dt_fluid, "penalty_number": visc / dt_fluid}
+        return SIValues(d=d, g=self.gravity, L_i=L_i, H_i=H_i, L_x=g.tank_length * L_i,
+                        L_y=g.tank_height * L_i, L_z=g.depth * d, rho_p=rho_p, rho_f=rho_f, eta=eta,
+                        St=St, r=r, time_unit=time_unit, dt_fluid=dt_fluid,
+                        t_end=self.time.end_time * time_unit, **ibm)
 
     def to_dict(self) -> dict[str, Any]:
         """A plain dict (TOML-able, None values dropped) of the scene."""
@@ -598,14 +592,14 @@ def ibm_cost(scene: Scene, step_rate: float = IBM_STEP_RATE, bytes_per_dof: floa
         if not (math.isfinite(v) and v > 0):
             raise ValueError(f"{name} = {v!r} is out of range: allowed (0, inf)")
     si = scene.si()
-    cells = tuple(max(1, round(si[k] / si["dx"])) for k in ("L_x", "L_y", "L_z"))
+    cells = si.ibm_cells
     counts = taylor_hood_box_dofs(cells)
-    steps = si["time_unit"] / si["dt_fluid"]
+    steps = si.time_unit / si.dt_fluid
     t_end = scene.time.end_time if end_time is None else float(end_time)
     per_unit = steps * step_rate * counts["dofs"] / 3600.0
     return {"cells": cells, **counts, "memory_GB": bytes_per_dof * counts["dofs"] / 1e9,
             "steps_per_unit": steps, "core_hours_per_unit": per_unit, "core_hours": per_unit * t_end,
-            "penalty_number": si["penalty_number"], "dt_fluid": si["dt_fluid"], "end_time": t_end}
+            "penalty_number": si.penalty_number, "dt_fluid": si.dt_fluid, "end_time": t_end}
 
 
 VANS_BYTES_PER_DOF = 2.9e3
