@@ -25,7 +25,7 @@ from vansfem.runs.cli import main
 from vansfem.runs.failure import FAULT_ENV, InjectedFault, RunError, collective
 from vansfem.runs.fluid_models import DryModel
 from vansfem.runs.preparation import cached_column_path, column_spec
-from vansfem.runs.scene import ContactParameters, GeometryParameters, OutputParameters, Scene, TimeParameters
+from vansfem.runs.scene import GeometryParameters, OutputParameters, Scene, TimeParameters
 
 ROOT = Path(__file__).resolve().parents[2]
 GEOMETRY = GeometryParameters(aspect_ratio=0.75, column_length=8.0, depth=3.0)
