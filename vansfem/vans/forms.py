@@ -24,7 +24,22 @@ Weak form (tests v ∈ V, q ∈ Q; Γ_p the prescribed-pressure boundaries with 
     −∫ q D_t ε + ∫ ε u·∇q − ∮ q ε u·n = 0   (−∫ q [D_t ε + ∇·(εu)] by parts: right for DG0 ε)
 
 with ε_V = ε (A) or 1 (B), b_g = ε ρ_f g (A) or ρ_f g (B), β̃ = β (A) or β/ε (B), u* = u (Newton),
-u* = (1+ω)uⁿ − ω uⁿ⁻¹ (extrapolated, ω = Δt/Δt_prev) or no convection at all ("none", Stokes–VANS).
+u* = (1+ω)uⁿ − ω uⁿ⁻¹ ("extrapolated-conservative", ω = Δt/Δt_prev) or no convection at all ("none",
+Stokes–VANS).
+
+The default semi-implicit scheme, ``"extrapolated"``, replaces the inertia terms by the energy-stable
+skew-symmetric form of the variable-density equations (docs/theory.md §5.1):
+∂(εu)/∂t + ∇·(εu⊗u*) = [ε∂u/∂t + (εu*·∇)u + ½(∂ε/∂t + ∇·(εu*))u] + ½(∂ε/∂t + ∇·(εu*))u, and the
+last term, zero by the continuity equation when u* = u, is dropped. Discretely (the convective part
+integrated by parts half-way, which needs no ∇ε and is exact for a discontinuous DG0 ε):
+
+    ∫ ρ_f [D_t(εu) − ½ u D_t ε]·v + ½ ∫ ρ_f ε [((u*·∇)u)·v − ((u*·∇)v)·u]
+      + ½ Σ_Γp ∮ ρ_f ε (u*·n)₊ u·v
+
+(a)₊ = max(a, 0): on open boundaries the outflowing part of the boundary flux is kept and the
+inflowing part dropped, which is the directional do-nothing condition of Braack & Mucha (2014,
+J. Comput. Math. 32, 507). Tested with v = u the convective form gives ½∮ ε (u*·n)₊|u|² ≥ 0, whatever
+∇·(εu*) is, so the kinetic energy ½∫ρ_f ε|u|² cannot be created by the convection.
 The pressure gradient is kept in gradient form, so that −ε∇p + ερ_f g = 0 is solved exactly by
 p = ρ_f g·x, which lies in P1; on Γ_p the boundary term imposes ε_G(−(p − p₀)I + …)·n = (viscous
 traction) weakly, i.e. the usual "do-nothing" condition with the pressure level p₀.
@@ -51,10 +66,13 @@ __all__ = [
     "particle_force_terms",
     "effective_viscosity",
     "extrapolated_velocity",
+    "inertia",
+    "time_derivative_eps",
 ]
 
 MODELS = ("A", "B")
-CONVECTIONS = ("newton", "extrapolated", "none")
+CONVECTIONS = ("newton", "extrapolated", "extrapolated-conservative", "none")
+"""Convection treatments; "extrapolated" is the energy-stable skew-symmetric semi-implicit one."""
 
 
 @dataclass
@@ -116,6 +134,53 @@ def extrapolated_velocity(c: VANSCoefficients) -> Any:
     return c.e0 * c.u_n + c.e1 * c.u_nm1
 
 
+def time_derivative_eps(c: VANSCoefficients) -> Any:
+    """D_t ε = (a0 ε + a1 εⁿ + a2 εⁿ⁻¹)/Δt [s⁻¹], with the BDF coefficients of the momentum equation."""
+    return c.inv_dt * (c.a0 * c.eps + c.a1 * c.eps_n + c.a2 * c.eps_nm1)
+
+
+def inertia(convection: str, c: VANSCoefficients, u: Any, v: Any, dx: ufl.Measure,
+            open_boundaries: Sequence[ufl.Measure] = ()) -> ufl.Form:
+    """The inertia terms ρ_f [∂(εu)/∂t + ∇·(εu⊗u*)] tested with v, per convection treatment.
+
+    * ``"newton"``: ∫ ρ_f [D_t(εu) + ∇·(ε u⊗u)]·v (conservative, u in the unknown);
+    * ``"extrapolated-conservative"``: ∫ ρ_f [D_t(εu) + ∇·(ε u⊗u*)]·v (conservative, u* extrapolated;
+      not energy-stable where ∇·(εu*) + D_t ε ≠ 0 pointwise, docs/theory.md §5.1);
+    * ``"extrapolated"``: the skew-symmetric form of the module docstring, with the directional
+      do-nothing term on ``open_boundaries`` (Braack & Mucha 2014);
+    * ``"none"``: ∫ ρ_f D_t(εu)·v only (Stokes–VANS).
+
+    Args:
+        convection: one of :data:`CONVECTIONS`.
+        c: coefficients.
+        u: velocity (Function or TrialFunction).
+        v: test function.
+        dx: cell measure.
+        open_boundaries: ds(tag) measures of the prescribed-pressure boundaries Γ_p.
+
+    Returns:
+        The UFL form.
+    """
+    dudt = c.inv_dt * (c.a0 * c.eps * u + c.a1 * c.eps_n * c.u_n + c.a2 * c.eps_nm1 * c.u_nm1)
+    if convection == "newton":
+        return c.rho * ufl.inner(dudt + ufl.div(c.eps * ufl.outer(u, u)), v) * dx
+    if convection == "none":
+        return c.rho * ufl.inner(dudt, v) * dx
+    us = extrapolated_velocity(c)
+    if convection == "extrapolated-conservative":
+        return c.rho * ufl.inner(dudt + ufl.div(c.eps * ufl.outer(u, us)), v) * dx
+    # energy-stable form: D_t(εu) − ½ u D_t ε is ε ∂u/∂t + ½ u ∂ε/∂t to O(Δt^k) (docs/theory.md §5.1)
+    F = c.rho * ufl.inner(dudt - 0.5 * time_derivative_eps(c) * u, v) * dx
+    F += 0.5 * c.rho * c.eps * (ufl.inner(ufl.dot(ufl.grad(u), us), v)
+                                - ufl.inner(ufl.dot(ufl.grad(v), us), u)) * dx
+    if open_boundaries:
+        n = ufl.FacetNormal(dx.ufl_domain())
+        outflow = ufl.max_value(ufl.inner(us, n), 0.0)
+        for ds_i in open_boundaries:
+            F += 0.5 * c.rho * c.eps * outflow * ufl.inner(u, v) * ds_i
+    return F
+
+
 def _weights(model: str, c: VANSCoefficients) -> tuple[Any, Any, Any, Any]:
     """(ε_G pressure weight, ε_V viscous weight, body force b_g, drag coefficient β̃)."""
     if model == "A":
@@ -151,12 +216,7 @@ def momentum_residual(
     _check(model, convection)
     eps_g, eps_v, body, beta_t = _weights(model, c)
     eta_eff = effective_viscosity(c)
-    dudt = c.inv_dt * (c.a0 * c.eps * u + c.a1 * c.eps_n * c.u_n + c.a2 * c.eps_nm1 * c.u_nm1)
-    F = ufl.inner(c.rho * dudt, v) * dx
-    if convection == "newton":
-        F += c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, u)), v) * dx
-    elif convection == "extrapolated":
-        F += c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, extrapolated_velocity(c))), v) * dx
+    F = inertia(convection, c, u, v, dx, [ds_i for ds_i, _ in pressure_boundaries])
     F += ufl.inner(eps_v * eta_eff * (ufl.grad(u) + ufl.grad(u).T), ufl.grad(v)) * dx
     F += ufl.inner(eps_g * ufl.grad(p), v) * dx
     F -= ufl.inner(body, v) * dx
@@ -176,7 +236,7 @@ def continuity_residual(c: VANSCoefficients, u: Any, q: Any, dx: ufl.Measure) ->
     field projected from the particles: cellwise ∇·(εu) would drop the flux through the jumps of ε), and
     with q = 1 in P1 it makes ∫ D_t ε + ∮ ε u·n = 0 hold to solver tolerance.
     """
-    deps = c.inv_dt * (c.a0 * c.eps + c.a1 * c.eps_n + c.a2 * c.eps_nm1)
+    deps = time_derivative_eps(c)
     ds = ufl.Measure("ds", domain=dx.ufl_domain(), metadata=dx.metadata())
     n = ufl.FacetNormal(dx.ufl_domain())
     return (-q * deps * dx + ufl.inner(c.eps * u, ufl.grad(q)) * dx
@@ -210,12 +270,7 @@ def force_functional(model: str, convection: str, c: VANSCoefficients, u: Any, p
     """
     eps_g, eps_v, body, beta_t = _weights(model, c)
     eta_eff = effective_viscosity(c)
-    dudt = c.inv_dt * (c.a0 * c.eps * u + c.a1 * c.eps_n * c.u_n + c.a2 * c.eps_nm1 * c.u_nm1)
-    R = ufl.inner(c.rho * dudt, w) * dx
-    if convection == "newton":
-        R += c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, u)), w) * dx
-    elif convection == "extrapolated":
-        R += c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, extrapolated_velocity(c))), w) * dx
+    R = inertia(convection, c, u, w, dx)  # w = 0 on Γ_p: no boundary term
     R += ufl.inner(eps_v * eta_eff * (ufl.grad(u) + ufl.grad(u).T), ufl.grad(w)) * dx
     R -= p * ufl.div(eps_g * w) * dx
     R -= ufl.inner(body, w) * dx
@@ -226,7 +281,7 @@ def force_functional(model: str, convection: str, c: VANSCoefficients, u: Any, p
 
 def mass_storage(c: VANSCoefficients, dx: ufl.Measure) -> ufl.Form:
     """∫ D_t ε dx: the discrete rate of change of the fluid volume [m³ s⁻¹] (m² s⁻¹ in 2D)."""
-    return c.inv_dt * (c.a0 * c.eps + c.a1 * c.eps_n + c.a2 * c.eps_nm1) * dx
+    return time_derivative_eps(c) * dx
 
 
 def boundary_outflow(c: VANSCoefficients, u: Any, ds: ufl.Measure) -> ufl.Form:

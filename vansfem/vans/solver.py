@@ -107,8 +107,9 @@ class VANSSolver:
         eta: fluid dynamic viscosity η [Pa s] (> 0).
         gravity: gravity vector g [m s⁻²] (default zero).
         model: "A" (default, −ε∇p on the fluid) or "B" (−∇p on the fluid); see :mod:`vansfem.vans.forms`.
-        convection: "extrapolated" (semi-implicit, one linear solve per step), "newton" or "none"
-            (Stokes–VANS).
+        convection: "extrapolated" (semi-implicit, energy-stable skew-symmetric form, one linear solve
+            per step), "newton", "extrapolated-conservative" (the conservative semi-implicit form, not
+            energy-stable; kept for comparison) or "none" (Stokes–VANS). See :func:`forms.inertia`.
         time_scheme: "bdf2" (BDF1 on the first step) or "bdf1".
         viscosity: callable φ ↦ η_eff/η (numpy/UFL); default :class:`ViscosityLaw` order 1 (3.9).
         particle_element: (family, degree) of the particle fields ε, β, ⟨v⟩_p, f: ("Lagrange", 1)
@@ -662,7 +663,7 @@ class VANSSolver:
     def solve_steady(self) -> StepInfo:
         """Solve the steady problem (∂/∂t terms dropped) with the current fields.
 
-        Newton for ``convection="newton"``, Picard (u* = previous iterate) for "extrapolated", one
+        Newton for ``convection="newton"``, Picard (u* = previous iterate) for the extrapolated ones, one
         linear solve for "none". The state (u, p) is the initial guess; the time history is not touched
         except that uⁿ is used as the Picard advecting velocity.
         """
@@ -671,7 +672,7 @@ class VANSSolver:
         self._e0.value, self._e1.value = 1.0, 0.0
         saved = self.u_n.x.array.copy()
         try:
-            info = self._solve(picard=self.convection == "extrapolated")
+            info = self._solve(picard=self.convection.startswith("extrapolated"))
         finally:
             self.u_n.x.array[:] = saved
         info.dt, info.t = 0.0, self.t
