@@ -35,9 +35,17 @@ def test_fluid_volume_balance(solver, element):
         m = info.mass
         # the solid volume grows, so fluid must leave through the open top (outflow > 0)
         assert m.storage < 0 and m.outflow > 0
-        # storage + outflow = −Σ_i r_i over the continuity rows of the final linear residual r,
-        # so |residual| ≤ √N_p ‖r‖ (the solver tolerance); with LU ‖r‖ ≈ 0 and round-off remains.
-        bound = np.sqrt(s.Q.dofmap.index_map.size_global) * info.linear_residuals[-1]
-        assert abs(m.residual) <= bound + 1e-12 * abs(m.storage), (m, bound)
+        # storage + outflow = −Σ_i r_{p,i}: q = 1 = Σ_i q_i is a pressure test function and the continuity
+        # rows are linear in (u, p), so r_p, the continuity rows of the true residual b − Aδ of the solve,
+        # is the continuity residual of the new state. Hence |residual| ≤ ‖r_p‖₁ = m.bound exactly, plus
+        # the round-off of the two integrals (sums of ~10³ cell terms of size ≤ |storage|: ≤ 1e-13).
+        assert abs(m.residual) <= m.bound + 1e-12 * (abs(m.storage) + abs(m.outflow)), m
+        # The solver tolerance makes the bound small: ‖r_p‖₁ ≤ √N_p ‖r‖₂ and the Krylov stop is
+        # ‖r‖ ≤ rtol ‖b‖ (rtol = 1e-10), on FGMRES's recurrence residual, which drifts from the true
+        # residual over 150–230 iterations and a restart (measured up to 1.8x); 10x covers that drift.
+        # (The old test compared with √N_p times the recurrence residual and failed on such a drift.)
+        n_p = s.Q.dofmap.index_map.size_global
+        rtol = 1e-10 if solver == "iterative" else 1e-14
+        assert m.bound <= 10 * np.sqrt(n_p) * rtol * info.rhs_norms[-1] + 1e-12 * abs(m.storage), m
         if solver == "mumps":
             assert abs(m.residual) <= 1e-11 * abs(m.storage)

@@ -68,6 +68,7 @@ __all__ = [
     "extrapolated_velocity",
     "inertia",
     "time_derivative_eps",
+    "with_quadrature_degrees",
 ]
 
 MODELS = ("A", "B")
@@ -117,6 +118,24 @@ class VANSCoefficients:
     viscosity: Callable[[Any], Any]
 
 
+def with_quadrature_degrees(form: ufl.Form, cap: int) -> ufl.Form:
+    """Give every integral without a quadrature degree its UFL-estimated degree, at most ``cap``.
+
+    The estimate is the polynomial degree of the integrand on affine cells, so each term is integrated
+    exactly (up to ``cap``) with no more points than that needs: on triangles the viscous term of a
+    DG0-ε problem takes 3 points instead of the 7 of the cap 5. Integrals with a degree keep it.
+    """
+    from ufl.algorithms import estimate_total_polynomial_degree
+
+    out = []
+    for itg in form.integrals():
+        md = dict(itg.metadata())
+        if "quadrature_degree" not in md:
+            md["quadrature_degree"] = int(min(cap, estimate_total_polynomial_degree(itg.integrand())))
+        out.append(itg.reconstruct(metadata=md))
+    return ufl.Form(out)
+
+
 def _check(model: str, convection: str) -> None:
     if model not in MODELS:
         raise ValueError(f"model must be one of {MODELS}, got {model!r}")
@@ -162,15 +181,16 @@ def inertia(convection: str, c: VANSCoefficients, u: Any, v: Any, dx: ufl.Measur
         The UFL form.
     """
     dudt = c.inv_dt * (c.a0 * c.eps * u + c.a1 * c.eps_n * c.u_n + c.a2 * c.eps_nm1 * c.u_nm1)
+    F = c.rho * ufl.inner(dudt, v) * dx
     if convection == "newton":
-        return c.rho * ufl.inner(dudt + ufl.div(c.eps * ufl.outer(u, u)), v) * dx
+        return F + c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, u)), v) * dx
     if convection == "none":
-        return c.rho * ufl.inner(dudt, v) * dx
+        return F
     us = extrapolated_velocity(c)
     if convection == "extrapolated-conservative":
-        return c.rho * ufl.inner(dudt + ufl.div(c.eps * ufl.outer(u, us)), v) * dx
+        return F + c.rho * ufl.inner(ufl.div(c.eps * ufl.outer(u, us)), v) * dx
     # energy-stable form: D_t(εu) − ½ u D_t ε is ε ∂u/∂t + ½ u ∂ε/∂t to O(Δt^k) (docs/theory.md §5.1)
-    F = c.rho * ufl.inner(dudt - 0.5 * time_derivative_eps(c) * u, v) * dx
+    F -= 0.5 * c.rho * time_derivative_eps(c) * ufl.inner(u, v) * dx
     F += 0.5 * c.rho * c.eps * (ufl.inner(ufl.dot(ufl.grad(u), us), v)
                                 - ufl.inner(ufl.dot(ufl.grad(v), us), u)) * dx
     if open_boundaries:

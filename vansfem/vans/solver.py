@@ -52,11 +52,15 @@ class MassBalance:
         storage: ∫ D_t ε dx [m³ s⁻¹] (per unit depth in 2D).
         outflow: ∮ ε u·n ds [m³ s⁻¹].
         residual: storage + outflow.
+        bound: ‖r_p‖₁, the 1-norm of the continuity rows of the true linear residual b − Aδ of the last
+            solve [m³ s⁻¹]. Since q = 1 = Σ_i q_i lies in the pressure space, storage + outflow equals
+            −Σ_i r_{p,i}, so |residual| ≤ bound up to the round-off of the two integrals.
     """
 
     storage: float
     outflow: float
     residual: float
+    bound: float = float("nan")
 
 
 @dataclass
@@ -72,7 +76,9 @@ class StepInfo:
         solve_time: wall time in the linear solves [s].
         mass: mass balance after the solve.
         increments: norm of each Newton/Picard increment.
-        linear_residuals: final Krylov residual norm ‖b − A δ‖ of each linear solve (0 for LU).
+        linear_residuals: final Krylov residual norm ‖b − A δ‖ of each linear solve (0 for LU), as the
+            Krylov method estimates it.
+        rhs_norms: ‖b‖₂ of each linear solve (b = the residual of the state before the solve).
     """
 
     t: float
@@ -84,6 +90,7 @@ class StepInfo:
     mass: MassBalance
     increments: list[float] = field(default_factory=list)
     linear_residuals: list[float] = field(default_factory=list)
+    rhs_norms: list[float] = field(default_factory=list)
 
 
 def _is_number(x: Any) -> bool:
@@ -116,11 +123,23 @@ class VANSSolver:
             or ("DG", 0) for a coupling; a higher degree for verification.
         velocity_degree: k of the P_k–P_{k−1} Taylor–Hood pair (≥ 2).
         solver: a name of :data:`vansfem.vans.petsc_options.SOLVER_NAMES` or a PETSc options dict.
-        quadrature_degree: quadrature degree of the cell integrals (default 2k + 1 for P1/DG0
-            fields, + (degree − 1) for higher-degree fields).
+        quadrature_degree: one quadrature degree for every integral of the solve. Default: each term
+            gets the degree UFL estimates for it, capped at 2k + 1 for P1/DG0 fields (+ (degree − 1) for
+            higher-degree fields); on affine cells with P1/DG0 fields that integrates every term exactly
+            with as few points as exactness needs (docs/theory.md §4).
         pressure_mean: mean pressure imposed in a closed domain [Pa].
         nonlinear_rtol: Newton/Picard stop: ‖δ‖ ≤ rtol ‖(u, p)‖.
         nonlinear_max_it: maximum Newton/Picard iterations.
+        reuse_preconditioner: keep the preconditioner (the LU factors, or the fieldsplit/GAMG set-up
+            and the Schur matrices) from one solve to the next and rebuild it only when the Krylov
+            iterations grow (docs/vans.md, "Cost per step"). A direct solver (``ksp_type preonly`` with
+            ``pc_type lu``) then becomes GMRES preconditioned by the last factorisation, stopped at a
+            relative residual ``reuse_rtol``.
+        reuse_rtol: relative tolerance ‖r‖ ≤ rtol ‖r₀‖ of the GMRES on a lagged factorisation (r₀ the
+            residual of the previous state: the tolerance is relative to the step's change).
+        reuse_max_iterations: rebuild the preconditioner after a solve that took more iterations
+            (default 6 for a lagged factorisation; for an iterative solver 1.5× the fewest iterations
+            since the last rebuild, at least 3 more).
         facet_tags: facet MeshTags (when ``domain`` is a bare Mesh).
         facet_names: name → tag (when ``domain`` is a bare Mesh).
 
@@ -147,6 +166,9 @@ class VANSSolver:
         pressure_mean: float = 0.0,
         nonlinear_rtol: float = 1e-10,
         nonlinear_max_it: int = 25,
+        reuse_preconditioner: bool = False,
+        reuse_rtol: float = 1e-10,
+        reuse_max_iterations: int | None = None,
         facet_tags: Any = None,
         facet_names: dict[str, int] | None = None,
     ) -> None:
@@ -187,6 +209,11 @@ class VANSSolver:
         _positive("nonlinear_rtol", nonlinear_rtol)
         if not (isinstance(nonlinear_max_it, int) and nonlinear_max_it >= 1):
             raise ValueError(f"nonlinear_max_it must be a positive integer, got {nonlinear_max_it!r}")
+        _positive("reuse_rtol", reuse_rtol)
+        if reuse_max_iterations is not None and not (isinstance(reuse_max_iterations, int)
+                                                     and reuse_max_iterations >= 1):
+            raise ValueError(f"reuse_max_iterations must be None or a positive integer, got "
+                             f"{reuse_max_iterations!r}")
         if isinstance(solver, str):
             opts = petsc_options.named(solver)
         elif isinstance(solver, dict):
@@ -210,6 +237,10 @@ class VANSSolver:
         self.pressure_mean = float(pressure_mean)
         self.nonlinear_rtol = float(nonlinear_rtol)
         self.nonlinear_max_it = nonlinear_max_it
+        self.reuse_preconditioner = bool(reuse_preconditioner)
+        self.reuse_rtol = float(reuse_rtol)
+        self.reuse_max_iterations = reuse_max_iterations
+        self.n_preconditioner_setups = 0
         self.prefix = f"vans{next(_COUNTER)}_"
         self.petsc_options = opts
         self.t = 0.0
@@ -248,12 +279,16 @@ class VANSSolver:
             f=self.force, u_n=self.u_n, u_nm1=self.u_nm1, inv_dt=self._inv_dt, a0=self._a0,
             a1=self._a1, a2=self._a2, e0=self._e0, e1=self._e1, viscosity=self.viscosity,
         )
-        # 2k + 1 integrates ε u·v exactly for P1 ε (tets: 15 points, triangles: 7 points).
+        # 2k + 1 integrates ε u·v exactly for P1 ε (tets: 15 points, triangles: 7 points); each term of
+        # the solve gets its own exact degree up to that cap (forms.with_quadrature_degrees).
         qd = quadrature_degree if quadrature_degree is not None else 2 * k + 1 + max(0, pdeg - 1)
         self.quadrature_degree = qd
         self.dx = ufl.Measure("dx", domain=msh, metadata={"quadrature_degree": qd})
         self.ds = ufl.Measure("ds", domain=msh, subdomain_data=facet_tags,
                               metadata={"quadrature_degree": qd})
+        md = {"quadrature_degree": qd} if quadrature_degree is not None else {}
+        self._dx_solve = ufl.Measure("dx", domain=msh, metadata=md)
+        self._ds_solve = ufl.Measure("ds", domain=msh, subdomain_data=facet_tags, metadata=md)
         self._setup_bcs(resolved)
         self._setup_forms()
         self._setup_linear_algebra()
@@ -393,7 +428,7 @@ class VANSSolver:
                     self.bcs.append(fem.dirichletbc(val, dofs, V))
             elif isinstance(bc, Pressure):
                 p0 = bc.value(x) if callable(bc.value) else fem.Constant(msh, PETSc.ScalarType(bc.value))
-                self._pressure_boundaries.append((self.ds(tag), p0))
+                self._pressure_boundaries.append((self._ds_solve(tag), p0))
                 self._pressure_tags.append(tag)
         self.closed = not self._pressure_boundaries
 
@@ -402,8 +437,9 @@ class VANSSolver:
         W = ufl.MixedFunctionSpace(self.V, self.Q)
         v, q = ufl.TestFunctions(W)
         du, dp = ufl.TrialFunctions(W)
-        F = forms.residual(self.model, self.convection, c, self.u, self.p, v, q, self.dx,
+        F = forms.residual(self.model, self.convection, c, self.u, self.p, v, q, self._dx_solve,
                            self._pressure_boundaries)
+        F = forms.with_quadrature_degrees(F, self.quadrature_degree)
         J = ufl.derivative(F, self.u, du) + ufl.derivative(F, self.p, dp)
         self._F_ufl = F
         self.F_form = fem.form(ufl.extract_blocks(F))
@@ -414,6 +450,9 @@ class VANSSolver:
         self._volume = msh.comm.allreduce(fem.assemble_scalar(fem.form(one * ufl.dx(domain=msh))),
                                           op=MPI.SUM)
         self._p_int_form = fem.form(self.p * ufl.dx(domain=msh))
+        self._bcs0 = fem.bcs_by_block(fem.extract_function_spaces(self.F_form), self.bcs)
+        self._bcs1 = fem.bcs_by_block(fem.extract_function_spaces(self.J_form, 1), self.bcs)
+        self._mass_forms = [self.storage_form, self.outflow_form]
         self._force_w = fem.Function(self.V, name="w_force")
         self._force_form = None
         self._force_exprs: dict[str, Any] = {}
@@ -431,11 +470,14 @@ class VANSSolver:
         floor = fem.Constant(self.mesh, PETSc.ScalarType(1e-12 * self.eta_value / diam**2))
         c_r = c.rho * c.eps * c.a0 * c.inv_dt + beta_t + floor
         w_r = c.eps * eps_g / c_r
-        mass = w_v * p * q * self.dx
-        lap = w_r * ufl.inner(ufl.grad(p), ufl.grad(q)) * self.dx
+        dx = self._dx_solve
+        mass = w_v * p * q * dx
+        lap = w_r * ufl.inner(ufl.grad(p), ufl.grad(q)) * dx
         if self.closed:  # shift the constant mode (S is singular there; FGMRES removes it)
-            lap += 1e-2 * w_r / diam**2 * p * q * self.dx
-        return fem.form(mass), fem.form(lap)
+            lap += 1e-2 * w_r / diam**2 * p * q * dx
+        qd = self.quadrature_degree
+        return (fem.form(forms.with_quadrature_degrees(mass, qd)),
+                fem.form(forms.with_quadrature_degrees(lap, qd)))
 
     def _setup_linear_algebra(self) -> None:
         self.A = fpetsc.create_matrix(self.J_form, kind="mpi")
@@ -470,6 +512,20 @@ class VANSSolver:
         opts.prefixPop()
         ksp.setFromOptions()
         self.ksp = ksp
+        self._direct = (self.petsc_options.get("ksp_type") == "preonly"
+                        and self.petsc_options.get("pc_type") in ("lu", "cholesky"))
+        if self.reuse_preconditioner:
+            if self._direct:  # GMRES on the lagged factorisation (right-preconditioned: true residual)
+                max_it = self.reuse_max_iterations or 6
+                ksp.setType("gmres")
+                ksp.setGMRESRestart(4 * max_it)
+                ksp.setPCSide(PETSc.PC.Side.RIGHT)
+                ksp.setNormType(PETSc.KSP.NormType.UNPRECONDITIONED)
+                ksp.setTolerances(rtol=self.reuse_rtol, atol=0.0, max_it=4 * max_it)
+            ksp.setErrorIfNotConverged(False)
+        self._pc_fresh_its: int | None = None
+        self._pc_refresh = True
+        self._r_vec = self.b.duplicate()
         self.schur = None
         pc = ksp.getPC()
         if pc.getType() == PETSc.PC.Type.FIELDSPLIT:
@@ -686,17 +742,19 @@ class VANSSolver:
         with b.localForm() as bl:
             bl.set(0.0)
         fpetsc.assemble_vector(b, self.F_form)
-        bcs1 = fem.bcs_by_block(fem.extract_function_spaces(self.J_form, 1), self.bcs)
-        fpetsc.apply_lifting(b, self.J_form, bcs=bcs1, x0=x, alpha=-1.0)
+        fpetsc.apply_lifting(b, self.J_form, bcs=self._bcs1, x0=x, alpha=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        bcs0 = fem.bcs_by_block(fem.extract_function_spaces(self.F_form), self.bcs)
-        fpetsc.set_bc(b, bcs0, x0=x, alpha=-1.0)
+        fpetsc.set_bc(b, self._bcs0, x0=x, alpha=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
 
-    def _assemble_operators(self) -> None:
+    def _assemble_operators(self, schur: bool = True) -> None:
         self.A.zeroEntries()
         fpetsc.assemble_matrix(self.A, self.J_form, bcs=self.bcs)
         self.A.assemble()
+        if schur:
+            self._assemble_schur()
+
+    def _assemble_schur(self) -> None:
         if self.schur is not None:
             M, L = self.schur.mass, self.schur.laplacian
             M.zeroEntries()
@@ -706,11 +764,68 @@ class VANSSolver:
             fpetsc.assemble_matrix(L, self._lap_form, bcs=self._p_bcs)
             L.assemble()
 
-    def _normalise_pressure(self) -> None:
+    def _normalise_pressure(self) -> bool:
+        """Shift p to the mean ``pressure_mean`` in a closed domain; True if it did."""
         if not self.closed:
-            return
+            return False
         mean = self.comm.allreduce(fem.assemble_scalar(self._p_int_form), op=MPI.SUM) / self._volume
         self.p.x.array[:] += self.pressure_mean - mean
+        return True
+
+    def _linear_solve(self) -> tuple[int, float]:
+        """Solve A δ = b; with ``reuse_preconditioner`` keep the preconditioner while it works.
+
+        Returns:
+            (Krylov iterations, including a repeated solve after a rebuild; final residual estimate).
+        """
+        ksp = self.ksp
+        if not self.reuse_preconditioner:
+            self.n_preconditioner_setups += 1
+            ksp.solve(self.b, self.dx_vec)
+            return max(1, ksp.getIterationNumber()), float(ksp.getResidualNorm())
+        refresh = self._pc_refresh
+        if refresh:
+            self._assemble_schur()
+            self.n_preconditioner_setups += 1
+        ksp.getPC().setReusePreconditioner(not refresh)
+        ksp.solve(self.b, self.dx_vec)
+        its = ksp.getIterationNumber()
+        if ksp.getConvergedReason() < 0 and not refresh:
+            self._assemble_schur()               # the lagged preconditioner failed: rebuild, solve again
+            self.n_preconditioner_setups += 1
+            ksp.getPC().setReusePreconditioner(False)
+            ksp.solve(self.b, self.dx_vec)
+            refresh, its = True, its + ksp.getIterationNumber()
+        # With a fresh factorisation the first GMRES iterate is the LU solution itself: accepted even if
+        # the relative tolerance lies below its round-off (a residual that is already round-off).
+        if ksp.getConvergedReason() < 0 and not self._direct:
+            raise RuntimeError(f"VANS linear solve failed (KSP reason {ksp.getConvergedReason()}) "
+                               "with a fresh preconditioner")
+        last = ksp.getIterationNumber()
+        # the reference: the fewest iterations since the last rebuild (the first solve after it may be
+        # a hard one, e.g. the BDF1 start)
+        self._pc_fresh_its = last if refresh or self._pc_fresh_its is None else min(self._pc_fresh_its, last)
+        if self._direct:
+            limit = self.reuse_max_iterations or 6
+        else:
+            best = self._pc_fresh_its
+            limit = self.reuse_max_iterations or max(int(1.5 * best), best + 3)
+        self._pc_refresh = last > limit
+        return max(1, its), float(ksp.getResidualNorm())
+
+    def _continuity_residual_l1(self) -> float:
+        """‖r_p‖₁ of the true residual r = b − A δ of the last solve, over the continuity rows.
+
+        The continuity rows are linear in (u, p), so r_p is the discrete continuity residual of the new
+        state; with q = 1 = Σ_i q_i it bounds the volume balance: |∫D_tε + ∮εu·n| ≤ ‖r_p‖₁.
+        """
+        r = self._r_vec
+        self.A.mult(self.dx_vec, r)
+        r.aypx(-1.0, self.b)
+        rp = r.getSubVector(self.is_p)
+        val = rp.norm(PETSc.NormType.NORM_1)
+        r.restoreSubVector(self.is_p, rp)
+        return float(val)
 
     def _solve(self, picard: bool) -> StepInfo:
         for g, src in self._linked_bcs:
@@ -720,25 +835,30 @@ class VANSSolver:
         its: list[int] = []
         incs: list[float] = []
         res: list[float] = []
+        rhs: list[float] = []
+        cont = 0.0
         converged = False
+        fpetsc.assign([self.u, self.p], self.x)
         for _ in range(self.nonlinear_max_it):
-            fpetsc.assign([self.u, self.p], self.x)
             t0 = time.perf_counter()
             self._assemble_residual()
-            self._assemble_operators()
+            self._assemble_operators(schur=not self.reuse_preconditioner)
             if self.nullspace is not None:
                 self.nullspace.remove(self.b)
+            rhs.append(self.b.norm())
             t1 = time.perf_counter()
-            self.ksp.solve(self.b, self.dx_vec)
+            n_its, r_norm = self._linear_solve()
             t2 = time.perf_counter()
             t_asm += t1 - t0
             t_sol += t2 - t1
-            its.append(max(1, self.ksp.getIterationNumber()))
-            res.append(float(self.ksp.getResidualNorm()))
+            its.append(n_its)
+            res.append(r_norm)
+            cont = self._continuity_residual_l1()
             self.x.axpy(-1.0, self.dx_vec)
             self.x.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
             fpetsc.assign(self.x, [self.u, self.p])
-            self._normalise_pressure()
+            if self._normalise_pressure():
+                fpetsc.assign([self.u, self.p], self.x)
             inc = self.dx_vec.norm()
             incs.append(inc)
             if picard:
@@ -746,17 +866,16 @@ class VANSSolver:
             if linear:
                 converged = True
                 break
-            fpetsc.assign([self.u, self.p], self.x)
             if inc <= self.nonlinear_rtol * max(self.x.norm(), 1e-300):
                 converged = True
                 break
         if not converged:
             raise RuntimeError(f"VANS nonlinear iteration did not converge in {self.nonlinear_max_it} "
                                f"iterations; increments {incs}")
-        storage = self.comm.allreduce(fem.assemble_scalar(self.storage_form), op=MPI.SUM)
-        outflow = self.comm.allreduce(fem.assemble_scalar(self.outflow_form), op=MPI.SUM)
-        mass = MassBalance(float(storage), float(outflow), float(storage + outflow))
-        return StepInfo(self.t, 0.0, len(incs), its, t_asm, t_sol, mass, incs, res)
+        local = np.array([fem.assemble_scalar(f) for f in self._mass_forms])
+        storage, outflow = self.comm.allreduce(local, op=MPI.SUM)
+        mass = MassBalance(float(storage), float(outflow), float(storage + outflow), cont)
+        return StepInfo(self.t, 0.0, len(incs), its, t_asm, t_sol, mass, incs, res, rhs)
 
     # =====================================================================================
     # outputs for the coupling and for validation
@@ -802,8 +921,9 @@ class VANSSolver:
                                  f"{sorted(self.facet_names)}")
             tag = self.facet_names[tag]
         if self._force_form is None:
-            self._force_form = fem.form(forms.force_functional(
-                self.model, self.convection, self.coefficients, self.u, self.p, self._force_w, self.dx))
+            self._force_form = fem.form(forms.with_quadrature_degrees(forms.force_functional(
+                self.model, self.convection, self.coefficients, self.u, self.p, self._force_w,
+                self._dx_solve), self.quadrature_degree))
         fdim = self.mesh.topology.dim - 1
         facets = self.facet_tags.find(int(tag))
         out = np.zeros(self.mesh.geometry.dim)
@@ -824,7 +944,7 @@ class VANSSolver:
     def destroy(self) -> None:
         """Release PETSc objects and the preconditioner registration."""
         preconditioners.unregister(self.prefix)
-        for obj in (self.ksp, self.A, self.b, self.x, self.dx_vec):
+        for obj in (self.ksp, self.A, self.b, self.x, self.dx_vec, self._r_vec):
             obj.destroy()
         opts = PETSc.Options()
         for key in self.petsc_options:
