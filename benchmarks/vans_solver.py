@@ -12,6 +12,23 @@ Prints one JSON document on stdout: per (dim, solver, size) the median assembly 
 step (steps after the first, which also sets up the factorisation/AMG hierarchy), first-step times,
 Krylov iterations, dofs/s; plus, per dim, the spread of the iterative iteration counts over the
 three largest sizes and the log-log slope of the iterative solve time vs dofs.
+
+    python benchmarks/vans_solver.py --json                   # the fluid-step cost report (docs/vans.md)
+
+``--json`` measures, on one rank, each configuration stepping in turn in one process (so that the
+machine's load hits all alike): ``baseline`` = the scheme and set-up before the energy-stable
+convection and the reuse (conservative "extrapolated-conservative" convection, one quadrature degree
+2k + 1 for every term, a fresh factorisation / preconditioner each step); ``fresh`` = the current
+forms (skew-symmetric convection, per-term quadrature degrees) with a fresh preconditioner each step;
+``reuse`` = the current forms with ``reuse_preconditioner=True``. Cases: the demo's 2D mesh
+(demos/immersed_collapse.py: 0.0072 × 0.00192 m, Δx = d = 150 µm, 5,924 dofs, DG0 fields, MUMPS,
+model A, Δt_f = 2.21e-4 s, water-like fluid) with a slumping column (φ = 0.58, smooth edge of width d,
+front speed 5 mm/s, settling grains, β from (3.1) ξ = 1), and the 3D closed box above with the
+iterative solver at n = 8, 11, 16 (15 k, 38 k, 113 k dofs). Keys: ``demo_mesh_ms_per_step`` (mean
+CPU ms per step, refactorisations included), ``dofs_per_s_3d_iterative`` (dofs / mean CPU s per step
+at 113 k dofs), ``iterations_3d`` (Krylov iterations per refinement), ``load_average``.
+CPU time of this process is used because the 2-core development machine is shared: wall time mostly
+measures the wait for a core (both are reported).
 """
 
 from __future__ import annotations
@@ -90,6 +107,180 @@ def run_case(dim: int, n: int, solver_name: str, steps: int, dt: float) -> dict:
     }
 
 
+# ---------------------------------------------------------------------------------------------------
+# --json: the fluid-step cost report
+# ---------------------------------------------------------------------------------------------------
+CONFIGS = {
+    "baseline": {"convection": "extrapolated-conservative", "fixed_degree": True, "reuse": False},
+    "fresh": {"convection": "extrapolated", "fixed_degree": False, "reuse": False},
+    "reuse": {"convection": "extrapolated", "fixed_degree": False, "reuse": True},
+}
+
+
+def _demo_solvers(configs: list[str]):
+    import dolfinx_solver  # noqa: F401
+    from mpi4py import MPI
+
+    from meshes.collapse import collapse_box_2d
+    from vansfem.vans import petsc_options
+    from vansfem.vans.boundary import NoSlip, Pressure
+    from vansfem.vans.closures import ViscosityLaw
+    from vansfem.vans.solver import VANSSolver
+
+    tm = collapse_box_2d(MPI.COMM_WORLD, 0.0072, 0.00192, 1.5e-4)
+    # the collapse runner's options: MUMPS with 100 % extra workspace
+    options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
+    out = {}
+    for name in configs:
+        c = CONFIGS[name]
+        out[name] = VANSSolver(
+            tm, [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0)],
+            rho=976.5625, eta=8.8226e-4, gravity=(0.0, -9.81), model="A", convection=c["convection"],
+            viscosity=ViscosityLaw("series", order=1), particle_element=("DG", 0), solver=options,
+            quadrature_degree=5 if c["fixed_degree"] else None, reuse_preconditioner=c["reuse"])
+    return out
+
+
+def run_demo(steps: int, configs: list[str]) -> dict:
+    """The demo mesh: all configurations step in turn; per-step CPU and wall times."""
+    import numpy as np
+
+    from vansfem.vans.closures import drag_lacaze
+
+    d, dt, eta = 1.5e-4, 2.212e-4, 8.8226e-4
+    solvers = _demo_solvers(configs)
+    mid = next(iter(solvers.values())).E.tabulate_dof_coordinates().T
+
+    def phi(t):
+        S = lambda z: 0.5 * (1 + np.tanh(z))  # noqa: E731
+        return 0.58 * S((16 * d + 0.005 * t - mid[0]) / d) * S((8 * d - 0.0025 * t - mid[1]) / d)
+
+    def fields(s, t, vx):
+        ph = phi(t)
+        s.eps.x.array[:] = 1 - ph
+        s.beta.x.array[:] = drag_lacaze(np.clip(ph, 1e-9, None), eta, d, xi=1.0)
+        vp = np.zeros((ph.size, 2))
+        vp[:, 0], vp[:, 1] = vx * ph / 0.58, -0.5 * vx * ph / 0.58
+        s.vp.x.array[:] = vp.ravel()
+        s.fields_updated(eps=True, beta=True, vp=True, force=False)
+
+    for s in solvers.values():           # the coupling's start: the steady state with grains at rest
+        fields(s, 0.0, 0.0)
+        s.initialise(eps=s.eps)
+        s.solve_steady()
+        s.initialise(u=s.u, eps=s.eps, p=s.p)
+    rec = {k: {"cpu": [], "wall": [], "asm": [], "sol": [], "its": []} for k in solvers}
+    warm = 3
+    for k in range(warm + steps):
+        for name, s in solvers.items():
+            fields(s, (k + 1) * dt, 0.02)
+            c0, w0 = time.process_time(), time.perf_counter()
+            info = s.step(dt)
+            c1, w1 = time.process_time(), time.perf_counter()
+            if k >= warm:
+                r = rec[name]
+                r["cpu"].append(c1 - c0)
+                r["wall"].append(w1 - w0)
+                r["asm"].append(info.assemble_time)
+                r["sol"].append(info.solve_time)
+                r["its"].append(int(sum(info.linear_iterations)))
+    out = {}
+    ref = solvers[configs[0]].u.x.array
+    for name, s in solvers.items():
+        r = rec[name]
+        out[name] = {
+            "dofs": s.num_dofs, "steps": steps,
+            "cpu_ms_mean": 1e3 * float(np.mean(r["cpu"])), "cpu_ms_median": 1e3 * float(np.median(r["cpu"])),
+            "cpu_ms_min": 1e3 * float(np.min(r["cpu"])), "wall_ms_median": 1e3 * float(np.median(r["wall"])),
+            "assembly_wall_ms_median": 1e3 * float(np.median(r["asm"])),
+            "solve_wall_ms_median": 1e3 * float(np.median(r["sol"])),
+            "krylov_iterations": r["its"], "preconditioner_setups": s.n_preconditioner_setups,
+            "max_u": float(np.max(np.abs(s.u.x.array))),
+            "max_u_difference_to_first_config": float(np.max(np.abs(s.u.x.array - ref))),
+        }
+        s.destroy()
+    return out
+
+
+def run_3d(n: int, steps: int, configs: list[str]) -> dict:
+    """The 3D closed box of run_case with the iterative solver; configurations step in turn."""
+    import numpy as np
+    from mpi4py import MPI
+
+    from meshes.box import box_mesh
+    from vansfem.vans.boundary import NoSlip
+    from vansfem.vans.closures import drag_lacaze
+    from vansfem.vans.solver import VANSSolver
+
+    tm = box_mesh(MPI.COMM_WORLD, [n] * 3)
+    eta, d, dt = 1e-3, 1e-3, 1e-3
+    solvers = {}
+    for name in configs:
+        c = CONFIGS[name]
+        solvers[name] = VANSSolver(
+            tm, [NoSlip(k) for k in ("left", "right", "bottom", "top", "back", "front")], rho=1000.0,
+            eta=eta, gravity=(0.0, -9.81, 0.0), convection=c["convection"], solver="iterative",
+            quadrature_degree=5 if c["fixed_degree"] else None, reuse_preconditioner=c["reuse"])
+
+    def column(x, t):   # the column of run_case, its edge moving 1 cm/s
+        w = 0.05
+        return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
+
+    for s in solvers.values():
+        s.initialise(eps=lambda x: 1.0 - 0.58 * column(x, 0.0))
+    rec = {k: {"cpu": [], "wall": [], "its": []} for k in solvers}
+    for k in range(steps):
+        t = (k + 1) * dt
+        for name, s in solvers.items():
+            s.set_particle_fields(
+                eps=lambda x, t=t: 1.0 - 0.58 * column(x, t),
+                beta=lambda x, t=t: drag_lacaze(0.58 * column(x, t), eta, d, xi=2.0),
+                vp=lambda x, t=t: np.vstack([np.zeros_like(x[0]), -0.01 * column(x, t), np.zeros_like(x[0])]))
+            c0, w0 = time.process_time(), time.perf_counter()
+            info = s.step(dt)
+            rec[name]["cpu"].append(time.process_time() - c0)
+            rec[name]["wall"].append(time.perf_counter() - w0)
+            rec[name]["its"].append(int(sum(info.linear_iterations)))
+    out = {}
+    for name, s in solvers.items():
+        r = rec[name]
+        later = slice(1, None)          # the first step also builds the AMG hierarchy (in every config)
+        cpu = float(np.mean(r["cpu"][later]))
+        out[name] = {"n": n, "dofs": s.num_dofs, "cpu_s_per_step_mean": cpu,
+                     "wall_s_per_step_median": float(np.median(r["wall"][later])),
+                     "first_step_cpu_s": r["cpu"][0], "krylov_iterations": r["its"],
+                     "preconditioner_setups": s.n_preconditioner_setups, "dofs_per_cpu_s": s.num_dofs / cpu}
+        s.destroy()
+    return out
+
+
+def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3d: bool) -> dict:
+    import numpy as np
+
+    load0 = os.getloadavg()[0]
+    demo = run_demo(demo_steps, list(CONFIGS))
+    big = run_3d(sizes_3d[-1], steps_3d, (["baseline"] if baseline_3d else []) + ["fresh", "reuse"])
+    rows = [run_3d(n, 3, ["fresh"])["fresh"] for n in sizes_3d[:-1]] + [big["fresh"]]
+    # Krylov iterations of the BDF2 steps (the first step is the BDF1 start) with a fresh set-up
+    its = [float(np.median(r["krylov_iterations"][1:])) for r in rows]
+    mean = float(np.mean(its))
+    return {
+        "demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"],
+        "demo_mesh_dofs": demo["reuse"]["dofs"],
+        "demo_mesh": demo,
+        "dofs_per_s_3d_iterative": big["reuse"]["dofs_per_cpu_s"],
+        "dofs_3d": big["reuse"]["dofs"],
+        "3d_iterative": big,
+        "iterations_3d": {"n": sizes_3d, "dofs": [r["dofs"] for r in rows],
+                          "fresh_bdf2_iterations": its,
+                          "spread_percent": 100.0 * max(abs(i - mean) for i in its) / mean,
+                          "flat_within_20pct": all(abs(i - mean) <= 0.2 * mean for i in its),
+                          "reuse_iterations_largest": big["reuse"]["krylov_iterations"]},
+        "load_average": [load0, os.getloadavg()[0]],
+        "bars": {"demo_mesh_ms_per_step_le": 8.0, "dofs_per_s_3d_iterative_ge": 5e4},
+    }
+
+
 def summarise(results: list[dict]) -> dict:
     import numpy as np
 
@@ -128,7 +319,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ranks", default=None, help="e.g. 1,2: re-launch under mpiexec per rank count")
     ap.add_argument("--sizes2", default=None, help="override 2D n list, e.g. 32,64")
     ap.add_argument("--sizes3", default=None, help="override 3D n list")
+    ap.add_argument("--json", action="store_true", help="the fluid-step cost report (see the docstring)")
+    ap.add_argument("--demo-steps", type=int, default=60, help="--json: steps on the demo mesh")
+    ap.add_argument("--steps-3d", type=int, default=4, help="--json: steps of the 3D case at 113 k dofs")
+    ap.add_argument("--no-baseline-3d", action="store_true", help="--json: skip the 3D baseline (slow)")
     args = ap.parse_args(argv)
+    if args.json:
+        sizes = [int(k) for k in args.sizes3.split(",")] if args.sizes3 else [8, 11, 16]
+        rep = issue_report(args.demo_steps, args.steps_3d, sizes, not args.no_baseline_3d)
+        print(json.dumps(rep, indent=1))
+        return
     level = args.size or "quick"
     if args.ranks:
         results = []

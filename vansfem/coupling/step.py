@@ -303,12 +303,23 @@ class VANSDEMCoupling:
             return -st.volume[:, None] * self._gp_tilde
         return -self.rho_f * st.volume[:, None] * self._g[None, :]
 
-    def step(self, dt_fluid: float) -> dict[str, Any]:
-        """Advance the fluid and the particles by Δt_f [s]; return a summary of the step."""
+    def step(self, dt_fluid: float, n_sub: int | None = None) -> dict[str, Any]:
+        """Advance the fluid and the particles by Δt_f [s]; return a summary of the step.
+
+        Args:
+            dt_fluid: the fluid step Δt_f [s]; it may change from step to step (the solver's BDF2 uses the
+                variable-step coefficients), e.g. from a :class:`vansfem.vans.timestep.CFLController`.
+            n_sub: DEM sub-steps for this step (default: the constructor's); with a variable Δt_f pass
+                ⌈Δt_f/Δt_p,max⌉ so that the DEM step stays at its stable size.
+        """
         if not (dt_fluid > 0 and math.isfinite(dt_fluid)):
             raise ValueError(f"dt_fluid = {dt_fluid}: allowed a finite value > 0 [s]")
+        if n_sub is None:
+            n_sub = self.n_sub
+        elif not (isinstance(n_sub, int | np.integer) and n_sub >= 1):
+            raise ValueError(f"n_sub = {n_sub!r}: allowed an integer >= 1")
         sim, solver = self.sim, self.solver
-        dt_p = dt_fluid / self.n_sub
+        dt_p = dt_fluid / n_sub
         if abs(sim.dt - dt_p) > 1e-12 * dt_p:
             sim.dt = dt_p
         # 1. the DEM sub-cycle under the fluid of t^n
@@ -330,7 +341,7 @@ class VANSDEMCoupling:
         t0 = time.perf_counter()
         sim.set_external(force=force, drag_coefficient=beta_i, drag_velocity=self._u_tilde)
         try:
-            sim.step(self.n_sub)
+            sim.step(n_sub)
         except SimulationUnstable as err:
             raise CouplingUnstable(f"DEM sub-cycle at t = {sim.time:.6g} s: {err}") from err
         self.timings["dem"] += time.perf_counter() - t0
