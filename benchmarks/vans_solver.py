@@ -222,7 +222,7 @@ def run_3d(n: int, steps: int, configs: list[str]) -> dict:
             eta=eta, gravity=(0.0, -9.81, 0.0), convection=c["convection"], solver="iterative",
             quadrature_degree=5 if c["fixed_degree"] else None, reuse_preconditioner=c["reuse"])
 
-    def column(x, t):   # the column of run_case, its edge moving 1 cm/s
+    def column(x, t):   # the column of run_case, its edge moving 0.01 m per 1 ms step
         w = 0.05
         return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
 
@@ -250,6 +250,51 @@ def run_3d(n: int, steps: int, configs: list[str]) -> dict:
                      "wall_s_per_step_median": float(np.median(r["wall"][later])),
                      "first_step_cpu_s": r["cpu"][0], "krylov_iterations": r["its"],
                      "preconditioner_setups": s.n_preconditioner_setups, "dofs_per_cpu_s": s.num_dofs / cpu}
+        s.destroy()
+    return out
+
+
+def fieldsplit_diagnostic(n: int, steps: int = 3) -> dict:
+    """Krylov iterations of the 3D case with exact solves in place of each approximate block."""
+    import numpy as np
+    from mpi4py import MPI
+
+    from meshes.box import box_mesh
+    from vansfem.vans import petsc_options
+    from vansfem.vans.boundary import NoSlip
+    from vansfem.vans.closures import drag_lacaze
+    from vansfem.vans.solver import VANSSolver
+
+    lu = {"pc_factor_mat_solver_type": "mumps"}
+    variants = {
+        "iterative": {},
+        "velocity block exact (LU)": {"fieldsplit_u_pc_type": "lu",
+                                      **{f"fieldsplit_u_{k}": v for k, v in lu.items()}},
+        "pressure Laplacian exact (LU)": {"fieldsplit_p_lap_pc_type": "lu",
+                                          **{f"fieldsplit_p_lap_{k}": v for k, v in lu.items()}},
+    }
+    tm = box_mesh(MPI.COMM_WORLD, [n] * 3)
+    eta, d, dt = 1e-3, 1e-3, 1e-3
+
+    def column(x, t):
+        w = 0.05
+        return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
+
+    out = {}
+    for name, extra in variants.items():
+        s = VANSSolver(tm, [NoSlip(k) for k in ("left", "right", "bottom", "top", "back", "front")],
+                       rho=1000.0, eta=eta, gravity=(0.0, -9.81, 0.0),
+                       solver={**petsc_options.named("iterative"), **extra})
+        s.initialise(eps=lambda x: 1.0 - 0.58 * column(x, 0.0))
+        its = []
+        for k in range(steps):
+            t = (k + 1) * dt
+            s.set_particle_fields(
+                eps=lambda x, t=t: 1.0 - 0.58 * column(x, t),
+                beta=lambda x, t=t: drag_lacaze(0.58 * column(x, t), eta, d, xi=2.0),
+                vp=lambda x, t=t: np.vstack([np.zeros_like(x[0]), -0.01 * column(x, t), np.zeros_like(x[0])]))
+            its.append(int(sum(s.step(dt).linear_iterations)))
+        out[name] = {"dofs": s.num_dofs, "krylov_iterations": its}
         s.destroy()
     return out
 
@@ -323,7 +368,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--demo-steps", type=int, default=60, help="--json: steps on the demo mesh")
     ap.add_argument("--steps-3d", type=int, default=4, help="--json: steps of the 3D case at 113 k dofs")
     ap.add_argument("--no-baseline-3d", action="store_true", help="--json: skip the 3D baseline (slow)")
+    ap.add_argument("--fieldsplit-diagnostic", type=int, default=None, metavar="N",
+                    help="3D box n = N: iterations with exact velocity / pressure-Laplacian solves")
     args = ap.parse_args(argv)
+    if args.fieldsplit_diagnostic:
+        print(json.dumps(fieldsplit_diagnostic(args.fieldsplit_diagnostic), indent=1))
+        return
     if args.json:
         sizes = [int(k) for k in args.sizes3.split(",")] if args.sizes3 else [8, 11, 16]
         rep = issue_report(args.demo_steps, args.steps_3d, sizes, not args.no_baseline_3d)
