@@ -440,7 +440,7 @@ def closures_main(argv: list[str] | None = None) -> int:
     import argparse
     import sys
 
-    parser = argparse.ArgumentParser(prog="python -m vansfem.study",
+    parser = argparse.ArgumentParser(prog="vansfem study",
                                      description="run one scene with several closures (docs/closures.md)")
     parser.add_argument("scene", nargs="?", help="scene TOML file (or --quick)")
     parser.add_argument("--quick", action="store_true", help="the quick collapse of the tests")

@@ -49,6 +49,16 @@ def main(argv: list[str] | None = None) -> int:
     chk = sub.add_parser("check", help="validate a scene and print its SI values")
     chk.add_argument("scene", help="scene TOML file")
     sub.add_parser("template", help="print the seed's immersed-collapse scene as TOML")
+    adv = sub.add_parser("advise", help="place a scene in the viscous / inertial / free-fall map and say "
+                                        "which terms it needs (docs/closures.md)")
+    adv.add_argument("scene", help="scene TOML file")
+    sub.add_parser("study", add_help=False,
+                   help="run one scene with several closures (vansfem study --help; docs/closures.md)")
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["study"]:
+        from vansfem.study import closures_main
+
+        return closures_main(argv[1:])
     args = parser.parse_args(argv)
     if args.command == "template":
         sys.stdout.write(seed_scene().to_toml())
@@ -70,9 +80,17 @@ def main(argv: list[str] | None = None) -> int:
     except SceneError as err:
         print(f"vansfem: invalid scene {args.scene}: {err}", file=sys.stderr)
         return 2
+    if args.command == "advise":
+        from vansfem.runs.advise import advise
+
+        print(advise(scene).report())
+        return 0
     if args.command == "check":
+        from vansfem.runs.scene import describe
+
         for k, v in si.as_dict().items():
             print(f"{k:>10} = {v:.6g}")
+        print(describe(scene))
         if scene.fluid.model == "ibm":
             from vansfem.runs.scene import ibm_cost
 

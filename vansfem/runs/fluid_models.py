@@ -162,7 +162,7 @@ class VANSModel:
         from vansfem.coupling.step import VANSDEMCoupling
         from vansfem.vans import petsc_options
         from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure
-        from vansfem.vans.closures import DragLaw, ViscosityLaw
+        from vansfem.vans.closures import closure_laws
         from vansfem.vans.solver import VANSSolver
 
         si, f = setup.si, setup.scene.fluid
@@ -179,8 +179,7 @@ class VANSModel:
             bcs = [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0),
                    FreeSlip("back"), FreeSlip("front")]
             spanwise = None
-        viscosity = (ViscosityLaw("constant") if f.viscosity_order == 0
-                     else ViscosityLaw("series", order=f.viscosity_order))
+        drag, viscosity = closure_laws(f)
         # MUMPS with 100 % extra workspace: badly scaled saddle points (a vanishing fluid) need pivoting
         options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
         self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
@@ -194,7 +193,7 @@ class VANSModel:
                                    quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d,
                                    phi_max=PHI_DENSE, warn=False)
         self.coupling = VANSDEMCoupling(setup.sim, self.solver, self.projector,
-                                        DragLaw("lacaze", xi=f.drag_exponent), rho_f=si.rho_f,
+                                        drag, rho_f=si.rho_f,
                                         eta=si.eta, n_sub=setup.n_sub,
                                         reynolds_correction=f.reynolds_correction, deps_dt=f.deps_dt)
         self.sim = setup.sim

@@ -222,6 +222,11 @@ class FluidParameters:
         drag_exponent: ξ of (3.1), [0, 5].
         reynolds_correction: the (1 + Re_p/60) factor of (3.1).
         viscosity_order: truncation of (3.2): 0 (η_eff = η), 1, 2 or 3.
+        drag_law: the drag closure (docs/closures.md): "lacaze" ((3.1) with ξ = drag_exponent),
+            "di-felice", "beetstra", "gidaspow" (Ergun/Wen–Yu), "ergun".
+        viscosity_law: "series" ((3.2) truncated at viscosity_order, with ζ = viscosity_zeta),
+            "krieger-dougherty" or "eilers" (with viscosity_phi_max and intrinsic_viscosity [η]),
+            "constant" (η_eff = η).
         dimension: "2d" (spanwise-averaged in (x, y)) or "3d".
         cell_size: Δx_V/d = Δy_V/d, [0.25, 20].
         cell_depth: Δz_V/d in 3D, [0.25, 100].
@@ -247,6 +252,11 @@ class FluidParameters:
     drag_exponent: Real(ge=0, le=5, description="xi of (3.1)") = 1.0
     reynolds_correction: bool = False
     viscosity_order: Int(ge=0, le=3, description="truncation of (3.2)") = 1
+    drag_law: Literal["lacaze", "di-felice", "beetstra", "gidaspow", "ergun"] = "lacaze"
+    viscosity_law: Literal["series", "krieger-dougherty", "eilers", "constant"] = "series"
+    viscosity_zeta: Real(ge=0, le=100, description="zeta of (3.2)") = 16.0
+    viscosity_phi_max: Real(gt=0.5, le=0.74, description="phi_max of KD/Eilers") = 0.63
+    intrinsic_viscosity: Real(gt=0, le=10, description="[eta] of KD/Eilers") = 2.5
     dimension: Literal["2d", "3d"] = "2d"
     cell_size: Real(ge=0.25, le=20, unit="d", description="dx_V/d") = 1.0
     cell_depth: Real(ge=0.25, le=100, unit="d", description="dz_V/d (3d)") = 10.0
@@ -285,6 +295,16 @@ class FluidParameters:
                   f"[{lo:.4g}, {hi:g}] (2 sigma >= dx = d/{self.resolution:g}, seed 2 sigma > O(dx); the "
                   f"alpha = 1 core r <= R + l_c - 2 sigma must exist for {self.interface})")
             return
+        if self.reynolds_correction and self.drag_law != "lacaze":
+            raise SceneError(f"fluid.reynolds_correction = true is out of range for fluid.drag_law = "
+                             f"{self.drag_law!r}: allowed only with 'lacaze' (the (1 + Re_p/60) factor of "
+                             f"(3.1); the other laws carry their own Re_p dependence)")
+        from vansfem.vans.closures import closure_laws
+
+        try:
+            closure_laws(self)
+        except ValueError as err:
+            raise SceneError(str(err)) from err
         amp = limits.projection_amplification(self.kernel, self.kernel_width, self.cell_size)
         worst = limits.PHI_PROJECTION_LIMIT / (amp * limits.PROJECTION_MARGIN)
         if worst < 0.55:
@@ -445,8 +465,11 @@ class Scene:
         if p.solid_fraction * amp * limits.PROJECTION_MARGIN > limits.PHI_PROJECTION_LIMIT:
             raise SceneError(f._projection_message(amp, p.solid_fraction))
         si = self.si()
-        tau = relaxation_time(_get(si, "rho_p"), _get(si, "d"), _get(si, "eta"), PHI_DENSE,
-                              f.drag_exponent, f.model)
+        from vansfem.vans.closures import closure_laws
+
+        # the law's Re → 0 value of τ_p (for Re-dependent laws the drag grows with Re_p, τ_p shrinks)
+        tau = closure_laws(f)[0].relaxation_time(PHI_DENSE, _get(si, "rho_p"), _get(si, "eta"), _get(si, "d"),
+                                                 model=f.model)
         limit = COUPLING_STABILITY * tau / _get(si, "time_unit")
         if self.time.fluid_step > limit:
             raise SceneError(
