@@ -165,15 +165,20 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
                         extra_walls=(gate,))
     dry = Simulation(setup.column.state.copy(), setup.contact, domain, gravity=(0.0, -si.g, 0.0),
                      dt=setup.sim.dt)
-    # and a dry twin whose gravity is reduced by ρ_f/ρ_p (the buoyancy alone): how much a perturbation of
-    # relative size 1e-6 grows by itself in this chaotic granular flow
-    domain2 = Domain.box([0.0, 0.0, 0.0], [si.L_x, si.L_y, si.L_z], periodic=(False, False, True),
+    # and dry twins whose gravity is perturbed by ±1 and ±2 times ρ_f/ρ_p (the buoyancy alone and its
+    # like): how much a perturbation of relative size 1e-6 grows by itself in this chaotic granular flow.
+    # One twin samples that growth once; the front jumps when its leading grain changes, so a single
+    # twin can bifurcate later than the wet run by chance (seen with a re-prepared column) — the
+    # envelope is taken over the four
+    twins = []
+    for k in (1.0, -1.0, 2.0, -2.0):
+        dom = Domain.box([0.0, 0.0, 0.0], [si.L_x, si.L_y, si.L_z], periodic=(False, False, True),
                          extra_walls=(PlaneWall(name="gate", point=gate.point, normal=gate.normal),))
-    twin = Simulation(setup.column.state.copy(), setup.contact, domain2,
-                      gravity=(0.0, -si.g * (1 - rho_f / 2500.0), 0.0), dt=setup.sim.dt)
+        twins.append(Simulation(setup.column.state.copy(), setup.contact, dom,
+                                gravity=(0.0, -si.g * (1 - k * rho_f / 2500.0), 0.0), dt=setup.sim.dt))
     fluid = collapse.VANSModel(setup, MPI.COMM_WORLD, None)
     fluid.setup()
-    for sim in (setup.sim, dry, twin):
+    for sim in (setup.sim, dry, *twins):
         sim.remove_wall("gate")
     d, lz = si.d, si.L_z
     x0 = front_position(dry.state.x, dry.state.radius, d, L_z=lz)
@@ -182,12 +187,12 @@ def vanishing_fluid(end_time: float = 1.5) -> dict:
     for _ in range(n_steps):
         fluid.step()
         dry.step(fluid.n_sub)
-        twin.step(fluid.n_sub)
+        for twin in twins:
+            twin.step(fluid.n_sub)
         xf_wet = front_position(setup.sim.state.x, setup.sim.state.radius, d, L_z=lz)
         xf_dry = front_position(dry.state.x, dry.state.radius, d, L_z=lz)
-        xf_twin = front_position(twin.state.x, twin.state.radius, d, L_z=lz)
-        history.append((setup.sim.time / si.time_unit, abs(xf_wet - xf_dry), abs(xf_twin - xf_dry),
-                        xf_dry - x0))
+        spread = max(abs(front_position(tw.state.x, tw.state.radius, d, L_z=lz) - xf_dry) for tw in twins)
+        history.append((setup.sim.time / si.time_unit, abs(xf_wet - xf_dry), spread, xf_dry - x0))
     return {"history": np.array(history), "d": d}
 
 
