@@ -210,15 +210,23 @@ class VANSDEMCoupling:
         return out
 
     def _particle_coefficients(self, phi_i: np.ndarray, slip: np.ndarray | None) -> np.ndarray:
-        """β_i [kg/s] with F_i = β_i (u − v_i): (3.1) per grain, β_i = V_i β(φ_i)/φ_i."""
+        """β_i [kg/s] with F_i = β_i (u − v_i): the drag law per grain, β_i = V_i β(φ_i)/φ_i.
+
+        Laws with their own Re_p dependence (`DragLaw.needs_slip`: Di Felice, Beetstra, Gidaspow) get the
+        grain's slip |ũ_i − v_i| when it is known (not at the initialisation, where the grains rest).
+        """
         state = self.sim.state
         d_i = 2.0 * state.radius
         d_ref = float(d_i.mean())
         phi_c = np.clip(phi_i, 1e-12, None)
         # (3.1) is written for one diameter d; at φ → 0 it is Stokes' 3πηd, so each grain uses its own
         # d_i: V_i β(φ)/φ ∝ d_i³/d² → scale by (d_ref/d_i)².
-        beta = self.drag(phi_c, self.eta, d_ref) / phi_c * state.volume * (d_ref / d_i) ** 2
-        if self.reynolds_correction and slip is not None:
+        if self.drag.needs_slip and slip is not None:
+            b = self.drag(phi_c, self.eta, d_ref, rho_f=self.rho_f, slip=np.linalg.norm(slip, axis=1))
+        else:
+            b = self.drag(phi_c, self.eta, d_ref)
+        beta = b / phi_c * state.volume * (d_ref / d_i) ** 2
+        if self.reynolds_correction and slip is not None and self.drag.kind == "lacaze":
             re_p = reynolds_particle(phi_i, np.linalg.norm(slip, axis=1), d_ref, self.rho_f, self.eta)
             if not self._warned_re and float(re_p.max()) > 1.0:
                 self._warned_re = True
