@@ -2,7 +2,7 @@
 
 Analytic reference: the damped linear oscillator m* δ'' + c δ' + k δ = 0 started at δ = 0 returns to
 δ = 0 after t_c = π / √(k/m* − (c/2m*)²) with rebound speed e v_0 when
-c = −2 ln e √(m* k) / √(π² + ln² e) (e.g. Schwager & Pöschel, Computational Granular Dynamics,
+c = −2 ln e √(m* k) / √(π² + ln² e) (e.g. Pöschel & Schwager, Computational Granular Dynamics,
 Springer 2005, §3.1; Cundall & Strack 1979).
 """
 

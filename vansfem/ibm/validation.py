@@ -8,10 +8,11 @@ the mean pressure gradient G gives F = G |Ω| in a periodic cell):
   193 (1982), table 1; dilute series (Hasimoto 1959; Sangani & Acrivos 1982)
   F/(ηU) = 4π / (−½ ln c − 0.738 + c − 0.887 c² + 2.038 c⁴);
 - simple cubic array of spheres, K = F/(6πηaU): Zick & Homsy, J. Fluid Mech. 115, 13 (1982),
-  table 2; dilute series (Hasimoto 1959, extended by Sangani & Acrivos 1982)
+  table 2; dilute series (Hasimoto 1959, extended by Sangani & Acrivos, Int. J. Multiphase Flow 8,
+  343 (1982))
   K = 1 / (1 − 1.7601 c^{1/3} + c − 1.5593 c² + 3.9799 c^{8/3} − 3.0734 c^{10/3});
 - a sphere rotating at Ω in a fixed concentric spherical container of radius R_c: exact,
-  T = −8πηR³Ω / (1 − (R/R_c)³) (Lamb; e.g. Happel & Brenner 1965, §4-19).
+  T = −8πηR³Ω / (1 − (R/R_c)³) (Lamb, Hydrodynamics, 6th edn 1932; e.g. Happel & Brenner 1965, §4-19).
 """
 
 from __future__ import annotations
