@@ -21,10 +21,9 @@
 # - fluid: d/Δx = 3 (--resolution; the seed uses 20), uniform tetrahedra, P2–P1, BDF2, periodic z,
 #   no-slip walls and floor, traction-free top, the fractional (pressure-correction) scheme of
 #   vansfem.ibm.fluid with SOR-preconditioned velocity steps (MUMPS at 10⁵ dofs costs minutes a step).
-#   The cost grows as (d/Δx)⁵ at a fixed Λ (cells³ and Δt_f ∝ Δx²): measured on 2 quiet ranks, 206 s
-#   in all at d/Δx = 3 (1.3·10⁵ dofs, 0.99 s per coupled step) and 17.5 min at d/Δx = 4 (3.0·10⁵ dofs,
-#   2.9 s per step; same front to 0.003 L_i); d/Δx = 3 keeps the demo well inside 30 minutes on a
-#   loaded machine (24.5 min with GAMG at load 7.5) (docs/ibm.md §10).
+#   The cost grows as (d/Δx)⁵ at a fixed Λ (cells³ and Δt_f ∝ Δx²): on 2 ranks, 206 s in all at
+#   d/Δx = 3 (1.3·10⁵ dofs, 0.99 s per coupled step) and 17.5 min at d/Δx = 4 (3.0·10⁵ dofs, 2.9 s per
+#   step; same front to 0.003 L_i), so d/Δx = 3 keeps the demo well inside 30 minutes (docs/ibm.md §10).
 # - interface R_o with σ = Δx (σ/d = 1/3): the 2σ transition must span cells (seed: 2σ > O(Δx)), and
 #   R_o keeps α = ½ on the contact sphere, where R_i at this σ would leave a solid core of radius
 #   R − 2σ < 0 (not allowed). The price: V^α is 1.25 grain volumes (docs/ibm.md §1, 1 + 12 s²(1 − 8/π²)),
