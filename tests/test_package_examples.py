@@ -1,4 +1,4 @@
-"""The worked example in each subpackage's docstring runs as written (they are the first code a user reads)."""
+"""The worked example in each subpackage's docstring runs as written (the first code a user reads)."""
 
 import importlib
 import textwrap
