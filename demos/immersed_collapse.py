@@ -13,8 +13,8 @@
 # The choices the seed leaves open (docs/coupling.md gives the reasons and the sensitivity runs):
 # - contact: linear spring–dashpot, e = 0.9, μ_p = 0.5 (glass beads: e ≈ 0.9–0.97 in binary collisions,
 #   Foerster et al., Phys. Fluids 6, 1108 (1994); μ_p = 0.5 is a common DEM value for glass-bead
-#   packings, e.g. Silbert et al., Phys. Rev. E 64, 051302 (2001)); the stiffness gives an overlap of 10⁻³ d under the
-#   buoyant weight of the column (rigid-grain limit), Δt_p = t_c/20;
+#   packings, e.g. Silbert et al., Phys. Rev. E 64, 051302 (2001)); the stiffness gives an overlap of
+#   10⁻³ d under the buoyant weight of the column (rigid-grain limit), Δt_p = t_c/20;
 # - fluid step Δt_f = 0.02 √(H_i/g), N_sub = Δt_f/Δt_p DEM steps per fluid step;
 # - Gaussian projection kernel of standard deviation d, cut at 3d (the seed's averaging width, §3.1).
 

@@ -5,7 +5,8 @@ References:
   K(r) = (exp(−r²/2σ²) − exp(−c²/2)) / M for r < cσ, whose 2D integral is
   M = 2πσ²(1 − e^{−c²/2}) − π(cσ)² e^{−c²/2} (elementary: ∫_0^R 2πr e^{−r²/2σ²} dr = 2πσ²(1 − e^{−R²/2σ²})).
 - finite-element approximation: the best DG0 approximation of a smooth field has L2 error O(h) and
-  the P1 (lumped projection / interpolant) one O(h²) (Ciarlet 1978; Brenner & Scott, 3rd edn 2008, ch. 4); the cell
+  the P1 (lumped projection / interpolant) one O(h²) (Ciarlet 1978;
+  Brenner & Scott, 3rd edn 2008, ch. 4); the cell
   averages of the DG0 field are reproduced to O(h²) by any quadrature of degree ≥ 1 (midpoint rule).
 - a lattice of spacing a carries φ = V / a³ (V / (a² L_z) per unit depth in 2D); on a mesh that the
   lattice translations map onto itself, every bulk cell/vertex sees the same lattice, so the
