@@ -4,7 +4,8 @@ References:
 - Guermond, Minev & Shen, CMAME 195, 6011 (2006), §3.4: the rotational incremental scheme with BDF2
   is second order in time for the velocity (L²), BDF1 first order;
 - the decaying Taylor–Green vortex, an exact Navier–Stokes solution on the periodic square
-  (Taylor 1923, Phil. Mag. 46, 671; the 3D case is Taylor & Green 1937): u = e^{−2νk²t} (sin kx cos ky, −cos kx sin ky);
+  (Taylor 1923, Phil. Mag. 46, 671; the 3D case is Taylor & Green 1937):
+  u = e^{−2νk²t} (sin kx cos ky, −cos kx sin ky);
 - discrete momentum conservation on a periodic box: the velocity step tested with a constant gives
   ρ d/dt ∫ ũ = ∫ f(ũ) (conservative convection, ∫∇p* = 0), so the grains receive −∫ f exactly;
 - at a steady state the increment vanishes and ∇·ũ = 0 weakly: the steady Taylor–Hood penalised
