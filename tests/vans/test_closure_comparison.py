@@ -79,8 +79,11 @@ def test_closure_settings_refused_before_anything_runs(tmp_path):
     # ξ = 3 at the scene's Δt_f = 0.02 breaks the coupling bound: the scene's validator names it
     with pytest.raises(SceneError, match="time.fluid_step"):
         compare_closures(_scene(), ["drag_exponent=1", "drag_exponent=3"], tmp_path, run=never)
-    # a law the scene cannot select yet: the key is named, with the wiring to add
-    with pytest.raises(ValueError, match="fluid.drag_law: the scene has no such key"):
+    # a key the scene does not have is named
+    with pytest.raises(ValueError, match="fluid.drag_lwa: the scene has no such key"):
+        compare_closures(_scene(), ["drag_lwa=beetstra"], tmp_path, run=never)
+    # Beetstra's drag at φ = 0.64 is larger than (3.1)'s at ξ = 1, so its coupling bound is tighter
+    with pytest.raises(SceneError, match="time.fluid_step"):
         compare_closures(_scene(), ["drag_law=beetstra"], tmp_path, run=never)
     with pytest.raises(ValueError, match="not distinct"):
         compare_closures(_scene(), ["drag_exponent=1", {"drag_exponent": 1}], tmp_path, run=never)
