@@ -8,7 +8,7 @@ keep their last stored result, so the page is always the output of committed com
 quotes it instead of typing numbers in.
 
 Usage:
-    python benchmarks/numbers.py                     # the quick sources (benchmarks, ~5 min)
+    python benchmarks/numbers.py                     # the quick sources (benchmarks, dry demo)
     python benchmarks/numbers.py --only dem,demo     # some sources
     python benchmarks/numbers.py --all               # every source, the demo and the suite included
     python benchmarks/numbers.py --render            # re-render docs/measured.md from the JSON only
@@ -37,6 +37,7 @@ SOURCES: dict[str, tuple[str, str, bool]] = {
     "dem": (f"{PY} benchmarks/dem_throughput.py --scene settled-bed-1000", "stdout", True),
     "vans": (f"{PY} benchmarks/vans_solver.py --quick --json", "stdout", True),
     "coupled": (f"{PY} benchmarks/coupled_step.py --steps 50", "stdout", True),
+    "dry": (f"{PY} demos/dry_collapse.py --out {{out}}", "summary.json", True),
     "demo": (f"{PY} demos/immersed_collapse.py --out {{out}}", "summary.json", False),
     "suite": (f"{PY} -m pytest -q -p no:cacheprovider --junitxml={{out}}/junit.xml", "junit", False),
 }
@@ -54,6 +55,12 @@ TABLES: dict[str, list[tuple[str, str, str]]] = {
         ("dofs_per_s_3d_iterative", "3D iterative step, dofs/s per core", "{:.3g}"),
     ],
     "coupled": [],
+    "dry": [
+        ("runout", "runout (X_f − L_i)/L_i", "{:.3f}"),
+        ("T95", "T95·√(g/H_i)", "{:.2f}"),
+        ("n_particles", "grains", "{:.0f}"),
+        ("wall_time_s", "wall time [s]", "{:.0f}"),
+    ],
     "demo": [
         ("runout", "runout (X_f − L_i)/L_i", "{:.3f}"),
         ("T95", "T95·√(g/H_i)", "{:.1f}"),

@@ -19,9 +19,11 @@ import cases  # noqa: E402
 pytestmark = pytest.mark.fluid
 
 
-@pytest.mark.parametrize("phi", [0.1, 0.3, 0.5])
-@pytest.mark.parametrize("xi", [1.0, 3.0])
-def test_hindered_settling_matches_the_closure(phi, xi):
+# the default run keeps the two corners of the (ξ, φ) table; the other four are `slow`
+@pytest.mark.parametrize("xi, phi", [(1.0, 0.1), (3.0, 0.5),
+                                     *(pytest.param(x, p, marks=pytest.mark.slow)
+                                       for x, p in ((1.0, 0.3), (1.0, 0.5), (3.0, 0.1), (3.0, 0.3)))])
+def test_hindered_settling_matches_the_closure(xi, phi):
     # Steady settling of a uniform suspension in a closed box, Stokes, model A: ∇p = (φρ_p + ερ_f) g,
     # zero volume flux φv + εu = 0 and the grain balance β_i (v − u) = V ε Δρ g with (3.1),
     # β_i = 3πηd (1 − φ)^−ξ, give v = −v_Stokes (1 − φ)^(ξ+2) (docs/coupling.md). Issue bar: 3 %.

@@ -81,7 +81,8 @@ def test_resumed_dry_run_ends_equal_to_the_uninterrupted_one(tmp_path):
 
 
 @needs_restart
-@pytest.mark.parametrize("sig, code", [(signal.SIGINT, 130), (signal.SIGTERM, 143)])
+@pytest.mark.parametrize("sig, code", [pytest.param(signal.SIGINT, 130, marks=pytest.mark.slow),
+                                       (signal.SIGTERM, 143)])
 def test_a_signal_writes_a_checkpoint_and_the_run_resumes(tmp_path, sig, code):
     scene = _scene(tmp_path, 3.0)
     stopped = tmp_path / "stopped"
@@ -112,6 +113,7 @@ def test_a_signal_writes_a_checkpoint_and_the_run_resumes(tmp_path, sig, code):
 
 @needs_restart
 @pytest.mark.mpi
+@pytest.mark.slow
 def test_resumed_dry_run_on_two_ranks(tmp_path):
     scene = _scene(tmp_path, 1.0)
     full = tmp_path / "full"

@@ -138,7 +138,7 @@ def _run_admitted(tmp_path, monkeypatch, model: str, seed: int) -> float:
     return time.perf_counter() - t0
 
 
-@pytest.mark.parametrize("seed", [3, 4])
+@pytest.mark.parametrize("seed", [3, pytest.param(4, marks=pytest.mark.slow)])
 def test_admitted_dry_scenes_start_running(tmp_path, monkeypatch, seed):
     # every scene check accepts must start running: dry scenes drawn like the above at the quick size,
     # run by `vansfem run` for a few hundred DEM steps; none may fail (seed 3 found the chain-mode
