@@ -54,7 +54,7 @@ bench: $(STAMP)
 
 # The measured numbers the README and docs quote: docs/measured.md (ARGS="--all" adds the demo and suite).
 numbers: $(STAMP)
-	$(PY) benchmarks/numbers.py $(ARGS)
+	$(PY) benchmarks/measure.py $(ARGS)
 
 # The lock: every wheel of the [test] extra (which pulls [fluid]) and the build backend, for Python 3.12+
 # on any platform, with hashes. Commit the result; a fresh machine installs exactly that.

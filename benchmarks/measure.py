@@ -8,10 +8,10 @@ keep their last stored result, so the page is always the output of committed com
 quotes it instead of typing numbers in.
 
 Usage:
-    python benchmarks/numbers.py                     # the quick sources (benchmarks, dry demo)
-    python benchmarks/numbers.py --only dem,demo     # some sources
-    python benchmarks/numbers.py --all               # every source, the demo and the suite included
-    python benchmarks/numbers.py --render            # re-render docs/measured.md from the JSON only
+    python benchmarks/measure.py                     # the quick sources (benchmarks, dry demo)
+    python benchmarks/measure.py --only dem,demo     # some sources
+    python benchmarks/measure.py --all               # every source, the demo and the suite included
+    python benchmarks/measure.py --render            # re-render docs/measured.md from the JSON only
 """
 
 from __future__ import annotations
@@ -153,7 +153,7 @@ def _scalars(data: dict, prefix: str = "") -> list[tuple[str, float]]:
 def render(store: dict) -> str:
     """docs/measured.md from the stored records."""
     lines = ["# Measured numbers", "",
-             "Written by `make numbers` (`python benchmarks/numbers.py`) from the stored results in",
+             "Written by `make numbers` (`python benchmarks/measure.py`) from the stored results in",
              "[figures/measured.json](figures/measured.json); do not edit by hand. Each section gives the",
              "command, the date, the machine's cores and its load average before and after the run (the",
              "machine is shared: the load says how far a wall time is from an unloaded one).", ""]
