@@ -72,19 +72,21 @@ def test_immersed_collapse_quick_two_ranks(tmp_path, run_mpi):
     assert abs(summary["runout"] - json.loads((serial / "summary.json").read_text())["runout"]) < 1e-6
 
 
-# The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank, the cached column)
-# gives runout 0.9435 and T95·√(g/H_i) = 24.270, at rest at t√(g/H_i) = 32.0 after 1,600 fluid steps,
-# with the code before the one driver (3807f67) and after it alike. The README's 0.925 and 22.8 (and
-# docs/coupling.md "Cost") were measured on an older state of the code: the runout agrees within the
-# tolerance below, T95 does not (1.47 against 1.4), so those numbers are stale and this test guards
+# The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank) gives runout 0.918
+# and T95·√(g/H_i) = 26.59, at rest after 1,626 fluid steps (docs/measured.md, `make numbers
+# ARGS=--only=demo`). History: 0.925 / 22.8 (README of an older state), 0.9435 / 24.27 (this venv's wheels,
+# the column of packing protocol 1 and the conservative convection); the column of protocol 2 (grains
+# lifted above H_i by the relaxation are cut, docs/dem.md) and the energy-stable skew-symmetric
+# convection (which keeps the momentum flux through the jumps of ε, docs/vans.md) are both changes of the
+# model, and moved T95 by more than the numerical sensitivities below, so this test guards
 # the current ones. Tolerances from the measured sensitivities of docs/coupling.md, added (the two
 # numerical choices may shift the front the same way):
 # - runout: halving Δt_f moves the front by at most 0.33 d, the weight reuse by at most 0.45 d, so
 #   |ΔX_f| <= 0.78 d; in runout units (X_f − L_i)/L_i with L_i = 16 d: 0.78/16 = 0.049;
 # - T95: the same two runs moved T95·√(g/H_i) by 1.0 (23.2 → 24.2, Δt_f halved) and 0.4 (23.2 → 22.8,
 #   the reuse): 1.4.
-RUNOUT, RUNOUT_TOL = 0.9435, 0.78 / 16.0
-T95, T95_TOL = 24.27, 1.0 + 0.4
+RUNOUT, RUNOUT_TOL = 0.918, 0.78 / 16.0
+T95, T95_TOL = 26.59, 1.0 + 0.4
 
 
 @pytest.mark.slow
