@@ -22,7 +22,6 @@ the previous one (``os.replace``: a reader never sees half a checkpoint). Its ke
 from __future__ import annotations
 
 import json
-import os
 import signal
 import sys
 from collections.abc import Iterator
@@ -51,18 +50,10 @@ def write_checkpoint(folder: Path, driver: dict[str, Any], texts: dict[str, str]
     for k, (t_star, xy, pt, uv) in enumerate(snapshots):
         data.update({f"snap.{k}.t_star": np.array(t_star), f"snap.{k}.xy": xy, f"snap.{k}.p": pt,
                      f"snap.{k}.u": uv})
-    path = folder / CHECKPOINT_NAME
-    tmp = folder / f".{CHECKPOINT_NAME}.tmp{os.getpid()}"
-    try:
-        with open(tmp, "wb") as fh:
-            np.savez(fh, **data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
-    return path
+    from dem.restart import write_state
+
+    # temporary file, flush, rename: the DEM's own atomic writer
+    return write_state(folder / CHECKPOINT_NAME, data)
 
 
 def _value(v: np.ndarray) -> Any:
