@@ -21,7 +21,7 @@ U_M = 1.5
 
 
 def test_energy_stable_dfg_cylinder_quick():
-    # coarse mesh (7.7 k dofs), 20 steps of Δt = 0.02 (CFL ≈ 1.5 at the cylinder) to t = 0.4
+    # coarse mesh (7.7 k dofs), 20 steps of Δt = 0.02 to t = 0.4
     mesh = {"h_cylinder": 0.02, "h_far": 0.04}
     cons = dfg_2d2(0.02, 0.4, "extrapolated-conservative", stop_speed=10 * U_M, **mesh)
     assert max(cons["u_max"]) > 10 * U_M           # the old default diverges (measured: by step 11)
@@ -68,8 +68,8 @@ def dfg_long_checks(runs):
 
 @pytest.mark.slow
 def test_energy_stable_dfg_cylinder_to_t10():
-    # The case to t = 10: semi-implicit Δt = 0.0025, 0.01, 0.02 (CFL ≈ 0.25, 1, 2 at the
-    # cylinder), Newton Δt = 0.01, 0.02; the preconditioner reuse keeps it to ~1 h of one core.
+    # The case to t = 10: semi-implicit Δt = 0.0025, 0.01, 0.02 (CFL 1.5, 6.2, 12 by
+    # vansfem.vans.timestep's definition), Newton Δt = 0.01, 0.02; ~1 h of one core with the reuse.
     runs = {(conv, dt): dfg_2d2(dt, 10.0, conv, h_cylinder=0.004, h_far=0.03, reuse_preconditioner=True)
             for conv, dt in (("extrapolated", 0.02), ("extrapolated", 0.01), ("extrapolated", 0.0025),
                              ("newton", 0.02), ("newton", 0.01))}
