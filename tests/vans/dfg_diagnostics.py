@@ -1,11 +1,12 @@
 """Energy diagnostics of the semi-implicit convection on the DFG 2D-2 channel (docs/theory.md §5.1).
 
 Runs DFG 2D-2 from rest (U_m = 1.5, Re = 100, ε ≡ 1, β = 0, BDF2) and prints per step c_D, c_L, the
-kinetic energy, max |∇·u_h| (DG1 interpolant, and where), the energy the conservative volume term
-creates, ∫(−½(∇·u*)|u|²)₊, and the outflow's outgoing and backflow fluxes ½∮(u*·n)±|u|². ``--variant``
-replaces the "extrapolated" inertia by a test form: ``cons+backflow`` (the conservative volume term
-with a backflow stabilisation −½∮(u*·n)₋ u·v on the outflow) or ``skew-full-boundary`` (the
-skew-symmetric volume term with the full boundary term ½∮(u*·n) u·v).
+kinetic energy, max_K |u|_K/h_K (the CFL number per unit Δt, vansfem.vans.timestep), max |∇·u_h|
+(DG1 interpolant, and where), the energy the conservative volume term creates, ∫(−½(∇·u*)|u|²)₊, and
+the outflow's outgoing and backflow fluxes ½∮(u*·n)±|u|². ``--variant`` replaces the "extrapolated"
+inertia by a test form: ``cons+backflow`` (the conservative volume term with a backflow stabilisation
+−½∮(u*·n)₋ u·v on the outflow) or ``skew-full-boundary`` (the skew-symmetric volume term with the
+full boundary term ½∮(u*·n) u·v).
 
     python tests/vans/dfg_diagnostics.py --convection extrapolated-conservative --dt 0.01 --steps 24
     python tests/vans/dfg_diagnostics.py --variant cons+backflow --dt 0.01 --steps 24
@@ -68,6 +69,7 @@ def main(argv: list[str] | None = None) -> None:
         forms.inertia = variant_inertia(args.variant)
         args.convection = "extrapolated"
     from vansfem.vans.solver import VANSSolver
+    from vansfem.vans.timestep import cell_diameters, cfl_number
 
     comm = MPI.COMM_WORLD
     tm = dfg_channel(comm, h_cylinder=args.h_cylinder, h_far=0.03, order=2)
@@ -99,10 +101,11 @@ def main(argv: list[str] | None = None) -> None:
     div = fem.Function(DG1)
     div_expr = fem.Expression(ufl.div(u), DG1.element.interpolation_points)
     xdg = DG1.tabulate_dof_coordinates()
+    h = cell_diameters(tm.mesh)
     if comm.rank == 0:
         print(f"# {args.convection}{' / ' + args.variant if args.variant else ''}, dt = {args.dt}, "
               f"{s.num_dofs} dofs")
-        print("step t c_D c_L E max|div u| at created out back")
+        print("step t c_D c_L E max|u|/h max|div u| at created out back")
     for k in range(args.steps):
         u_a.x.array[:], u_b.x.array[:] = s.u_n.x.array, s.u_nm1.x.array
         s.step(args.dt)
@@ -115,9 +118,10 @@ def main(argv: list[str] | None = None) -> None:
             i = int(np.argmax(np.abs(div.x.array)))
             loc = (float(abs(div.x.array[i])), float(xdg[i, 0]), float(xdg[i, 1]))
         best = max(comm.allgather(loc))
+        rate = cfl_number(s.u, 1.0, h)
         cd, cl = 2 * F[0] / ((2 * Um / 3) ** 2 * D), 2 * F[1] / ((2 * Um / 3) ** 2 * D)
         if comm.rank == 0:
-            print(f"{k + 1} {s.t:.4f} {cd:.5g} {cl:.4g} {val['E']:.4g} {best[0]:.3g} "
+            print(f"{k + 1} {s.t:.4f} {cd:.5g} {cl:.4g} {val['E']:.4g} {rate:.4g} {best[0]:.3g} "
                   f"({best[1]:.3f},{best[2]:.3f}) {val['created']:.3g} {val['out']:.3g} {val['back']:.3g}",
                   flush=True)
         if not np.isfinite(cd) or abs(cd) > 1e12:
