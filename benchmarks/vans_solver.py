@@ -299,11 +299,15 @@ def fieldsplit_diagnostic(n: int, steps: int = 3) -> dict:
     return out
 
 
-def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3d: bool) -> dict:
+def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3d: bool,
+                 with_3d: bool = True) -> dict:
     import numpy as np
 
     load0 = os.getloadavg()[0]
     demo = run_demo(demo_steps, list(CONFIGS))
+    if not with_3d:
+        return {"demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"], "demo_mesh": demo,
+                "load_average": [load0, os.getloadavg()[0]]}
     big = run_3d(sizes_3d[-1], steps_3d, (["baseline"] if baseline_3d else []) + ["fresh", "reuse"])
     rows = [run_3d(n, 3, ["fresh"])["fresh"] for n in sizes_3d[:-1]] + [big["fresh"]]
     # Krylov iterations of the BDF2 steps (the first step is the BDF1 start) with a fresh set-up
@@ -368,6 +372,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--demo-steps", type=int, default=60, help="--json: steps on the demo mesh")
     ap.add_argument("--steps-3d", type=int, default=4, help="--json: steps of the 3D case at 113 k dofs")
     ap.add_argument("--no-baseline-3d", action="store_true", help="--json: skip the 3D baseline (slow)")
+    ap.add_argument("--no-3d", action="store_true", help="--json: the demo mesh only")
     ap.add_argument("--fieldsplit-diagnostic", type=int, default=None, metavar="N",
                     help="3D box n = N: iterations with exact velocity / pressure-Laplacian solves")
     args = ap.parse_args(argv)
@@ -376,7 +381,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     if args.json:
         sizes = [int(k) for k in args.sizes3.split(",")] if args.sizes3 else [8, 11, 16]
-        rep = issue_report(args.demo_steps, args.steps_3d, sizes, not args.no_baseline_3d)
+        rep = issue_report(args.demo_steps, args.steps_3d, sizes, not args.no_baseline_3d, not args.no_3d)
         print(json.dumps(rep, indent=1))
         return
     level = args.size or "quick"
