@@ -40,6 +40,7 @@ integrated by parts half-way, which needs no ∇ε and is exact for a discontinu
 inflowing part dropped, which is the directional do-nothing condition of Braack & Mucha (2014,
 J. Comput. Math. 32, 507). Tested with v = u the convective form gives ½∮ ε (u*·n)₊|u|² ≥ 0, whatever
 ∇·(εu*) is, so the kinetic energy ½∫ρ_f ε|u|² cannot be created by the convection.
+
 The pressure gradient is kept in gradient form, so that −ε∇p + ερ_f g = 0 is solved exactly by
 p = ρ_f g·x, which lies in P1; on Γ_p the boundary term imposes ε_G(−(p − p₀)I + …)·n = (viscous
 traction) weakly, i.e. the usual "do-nothing" condition with the pressure level p₀.
