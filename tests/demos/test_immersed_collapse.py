@@ -74,11 +74,11 @@ def test_immersed_collapse_quick_two_ranks(tmp_path, run_mpi):
 
 # The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank) gives runout 0.918
 # and T95·√(g/H_i) = 26.59, at rest after 1,626 fluid steps (docs/measured.md, `make numbers
-# ARGS=--only=demo`). History: 0.925 / 22.8 (README of an older state), 0.9435 / 24.27 (this venv's wheels,
-# the column of packing protocol 1 and the conservative convection); the column of protocol 2 (grains
-# lifted above H_i by the relaxation are cut, docs/dem.md) and the energy-stable skew-symmetric
-# convection (which keeps the momentum flux through the jumps of ε, docs/vans.md) are both changes of the
-# model, and moved T95 by more than the numerical sensitivities below, so this test guards
+# ARGS=--only=demo`). History: 0.925 / 22.8 (README of an older state), 0.9435 / 24.27 (this venv's wheels
+# at 3807f67). On one branch the conservative convection gives 0.928 / 22.7 and the energy-stable
+# skew-symmetric one 0.918 / 26.6 (docs/vans.md): the new form keeps the momentum flux through the jumps
+# of the DG0 ε, a change of the model that moved T95 by more than the numerical sensitivities below, so
+# this test guards
 # the current ones. Tolerances from the measured sensitivities of docs/coupling.md, added (the two
 # numerical choices may shift the front the same way):
 # - runout: halving Δt_f moves the front by at most 0.33 d, the weight reuse by at most 0.45 d, so

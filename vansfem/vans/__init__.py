@@ -4,7 +4,8 @@ Modules: :mod:`.closures` (drag and viscosity laws, pure numpy), :mod:`.forms` (
 :mod:`.solver` (:class:`VANSSolver`), :mod:`.boundary`, :mod:`.petsc_options` (one dict per solve),
 :mod:`.preconditioners` (Cahouet–Chabard Schur complement), :mod:`.periodic` (the periodic reduction
 PᵀAP, shared with the IBM fluid), :mod:`.pointeval`, :mod:`.io` (VTX output), :mod:`.mms`
-(manufactured solutions). Names are imported lazily: importing this package does not import dolfinx.
+(manufactured solutions), :mod:`.timestep` (the CFL-controlled fluid step). Names are imported
+lazily: importing this package does not import dolfinx.
 
 Example (hindered settling column, ε = 0.6, a uniform drag β towards a particle velocity)::
 
@@ -29,7 +30,7 @@ _EXPORTS = {
     "NoSlip": "boundary", "FreeSlip": "boundary", "Velocity": "boundary", "Pressure": "boundary",
     "DragLaw": "closures", "ViscosityLaw": "closures", "ClosureRangeWarning": "closures",
     "VANSWriter": "io", "PeriodicConstraint": "periodic", "PeriodicLinearSolver": "periodic",
-    "evaluate": "pointeval",
+    "evaluate": "pointeval", "CFLController": "timestep", "cfl_number": "timestep",
 }
 __all__ = sorted(_EXPORTS)
 __getattr__, __dir__ = lazy_exports(__name__, _EXPORTS)
