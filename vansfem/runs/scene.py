@@ -28,12 +28,12 @@ from typing import Annotated, Any, ClassVar, Literal
 
 from pydantic import BeforeValidator, Field
 
-from vansfem.coupling.stability import STABILITY_FACTOR
+from vansfem.coupling.stability import STABILITY_FACTOR, stable_fluid_step
 from vansfem.coupling.stability import relaxation_time as _relaxation_time
 from vansfem.runs import limits
 from vansfem.runs.schema import Int, Real, SceneError, check, section
 from vansfem.runs.si import SIValues
-from vansfem.vans.closures import DragLaw
+from vansfem.vans.closures import DragLaw, closure_laws
 
 __all__ = [
     "ContactParameters",
@@ -299,8 +299,6 @@ class FluidParameters:
             raise SceneError(f"fluid.reynolds_correction = true is out of range for fluid.drag_law = "
                              f"{self.drag_law!r}: allowed only with 'lacaze' (the (1 + Re_p/60) factor of "
                              f"(3.1); the other laws carry their own Re_p dependence)")
-        from vansfem.vans.closures import closure_laws
-
         try:
             closure_laws(self)
         except ValueError as err:
@@ -465,17 +463,16 @@ class Scene:
         if p.solid_fraction * amp * limits.PROJECTION_MARGIN > limits.PHI_PROJECTION_LIMIT:
             raise SceneError(f._projection_message(amp, p.solid_fraction))
         si = self.si()
-        from vansfem.vans.closures import closure_laws
-
-        # the law's Re → 0 value of τ_p (for Re-dependent laws the drag grows with Re_p, τ_p shrinks)
-        tau = closure_laws(f)[0].relaxation_time(PHI_DENSE, _get(si, "rho_p"), _get(si, "eta"), _get(si, "d"),
-                                                 model=f.model)
-        limit = COUPLING_STABILITY * tau / _get(si, "time_unit")
+        # the coupling's bound with the law's Re → 0 value of τ_p (for Re-dependent laws the drag grows
+        # with Re_p, so τ_p shrinks)
+        limit = stable_fluid_step(closure_laws(f)[0], _get(si, "rho_p"), _get(si, "d"), _get(si, "eta"),
+                                  PHI_DENSE, f.model) / _get(si, "time_unit")
         if self.time.fluid_step > limit:
             raise SceneError(
                 f"time.fluid_step = {self.time.fluid_step:g} is out of range: the VANS/DEM coupling is "
                 f"stable for fluid_step <= {COUPLING_STABILITY:g} tau_p(phi = {PHI_DENSE}) = {limit:.4g} "
-                f"(in sqrt(H_i/g); tau_p = rho_p d^2/(18 eta) (1 - phi)^xi, docs/coupling.md)")
+                f"(in sqrt(H_i/g); tau_p = m_i/beta_i under fluid.drag_law = {f.drag_law!r}, "
+                "docs/coupling.md)")
         if f.dimension == "3d" and f.cell_depth > lz:
             raise SceneError(f"fluid.cell_depth = {f.cell_depth!r} d is out of range: allowed "
                              f"[0.25, {lz:g}] d (the periodic depth)")
