@@ -91,6 +91,9 @@ GHOST_VEC = ("x", "vpr", "wpr")
 GHOST_SCALAR = ("rad", "mass", "density")
 GHOST_STRIDE = 9
 
+# the keys of the caller's per-grain arrays (`carry`) among the migrating arrays
+CARRIED_PREFIX = "carried."
+
 _NO_MASK = np.zeros(0, dtype=np.bool_)
 _EMPTY_START = np.zeros(1, dtype=np.int64)
 _EMPTY_NBR = np.zeros(0, dtype=np.int32)
@@ -186,6 +189,8 @@ class DistributedSimulation:
         self._sync_walls()
         self._restoring = _restore is not None
         self._springs = (np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
+        self._carried: dict[str, np.ndarray] = {}
+        self._v_edited = False
         self._collective(self._take_grains, state, global_ids, _restore)
         self._setup(skin, bounds, float(support))
 
@@ -280,6 +285,7 @@ class DistributedSimulation:
             raise ValueError("the state holds no grains; allowed: N >= 1")
         t_c = self._min_contact_time(np.array([m_min]), np.array([r_min]))
         self.contact_time_min = t_c
+        self._m_min, self._r_min = m_min, r_min
         dt = t_c / self.dt_safety if self._dt_user is None else self._dt_user
         self._dt = self._checked_time_step(dt, np.array([m_min]), np.array([r_min]), t_c)
         if skin is None:
@@ -380,6 +386,8 @@ class DistributedSimulation:
         out = {f: getattr(self, "_" + f)[:n] for f in VEC_FIELDS + SCALAR_FIELDS}
         out["gid"] = self._gid[:n]
         out["whist"] = self._whist[:n]
+        for name, a in self._carried.items():
+            out[CARRIED_PREFIX + name] = a[:n]
         return out
 
     def _migrate(self) -> None:
@@ -489,6 +497,9 @@ class DistributedSimulation:
         np.take(ghost["gid"], gorder, out=self._gid[n_own:])
         self._whist = np.zeros((n, self._n_walls, 3))
         np.take(own["whist"], order, axis=0, out=self._whist[:n_own])
+        # the caller's per-grain arrays (`carry`): owned rows only, in the new owned order
+        self._carried = {k[len(CARRIED_PREFIX):]: np.ascontiguousarray(v[order]) for k, v in own.items()
+                         if k.startswith(CARRIED_PREFIX)}
         self._n_own = n_own
         self._n_ghost = n_gh
         # the per-step ghost update
@@ -692,6 +703,20 @@ class DistributedSimulation:
         """Time step Δt [s]."""
         return self._dt
 
+    @dt.setter
+    def dt(self, value: float) -> None:
+        # a new step is validated like the first one (0 < Δt ≤ t_c/5, stable damped contacts), as the
+        # serial Simulation's; the same value on every rank (the caller's)
+        user = self._dt_user
+        self._dt_user = value
+        try:
+            self._dt = self._checked_time_step(value, np.array([self._m_min]), np.array([self._r_min]),
+                                               self.contact_time_min)
+        except (TypeError, ValueError):
+            self._dt_user = user
+            raise
+        self._dt_user = self._dt
+
     def step(self, n: int = 1) -> None:
         """Advance n time steps (collective).
 
@@ -703,7 +728,10 @@ class DistributedSimulation:
         if n == 0:
             return
         comm = self.comm
-        if any(comm.allgather(self._walls_changed())):
+        if any(comm.allgather(self._walls_changed() or self._v_edited)):
+            # walls switched, or velocities edited (`set_owned_velocity`): as the serial Simulation
+            # after an edit of its state
+            self._v_edited = False
             self._collective(self._sync_walls)
             for k, on in enumerate(self._wall_on):
                 if not on:
@@ -826,6 +854,36 @@ class DistributedSimulation:
     def contact_forces(self) -> np.ndarray:
         """Contact force on each owned grain at the last evaluation (n_own, 3) [N]."""
         return self._f[: self._n_own].copy()
+
+    def carry(self, arrays: dict[str, np.ndarray]) -> None:
+        """Per-grain arrays of the caller (owned order, first axis n_own) that migrate with their grains.
+
+        Every rebuild (migration, cell sort) and :meth:`rebalance` permutes them with the owned grains and
+        sends them with the grains that change rank, so that :meth:`carried` returns them in the owned order
+        of that time: e.g. the VANS/DEM coupling's lagged fluid velocity at each grain and the momentum owed
+        to it (vansfem/coupling/step.py). The same names on every rank; they replace the arrays carried so
+        far. Not part of :meth:`state_dict`.
+        """
+        n = self._n_own
+        out = {}
+        for name, a in arrays.items():
+            a = np.asarray(a)
+            if a.ndim == 0 or a.shape[0] != n:
+                raise ValueError(f"carried array {name!r} has shape {a.shape}: allowed ({n}, ...) "
+                                 "(one row per owned grain)")
+            out[name] = np.array(a, copy=True)
+        self._carried = out
+
+    def carried(self) -> dict[str, np.ndarray]:
+        """The arrays of :meth:`carry`, in the current owned order (the order of :attr:`global_ids`)."""
+        return {name: a[: self._n_own] for name, a in self._carried.items()}
+
+    def set_owned_velocity(self, v: np.ndarray) -> None:
+        """Overwrite the owned grains' velocities (n_own, 3) [m/s] (a coupling's velocity correction)."""
+        self._v[: self._n_own] = _as_vec3("v", v, self._n_own)
+        # the next step re-evaluates the forces with them (the dashpots) and rebaselines the energy
+        # guard, as the serial Simulation does after an edit of state.v
+        self._v_edited = True
 
     def set_wall_active(self, name: str, active: bool) -> None:
         """Switch a wall on or off at the next step (call on every rank, like every collective)."""

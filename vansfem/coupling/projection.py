@@ -8,7 +8,10 @@ B_v = Σ_i β_i v_i K_i, by a cell kernel or a Gaussian kernel, as dolfinx Funct
 (`CellLocator`). docs/projection.md gives the definitions, the parallel model and the costs.
 
 Every rank holds all particles; each rank works on its own (owned) cells; per-particle sums are
-combined by one allreduce, so every rank ends with the same per-particle numbers.
+combined by one allreduce, so every rank ends with the same per-particle numbers. With
+``distributed=True`` each rank gives only the grains it owns in a distributed DEM instead: they are routed
+to the ranks whose cells their kernel reaches (`vansfem.coupling.exchange.GrainExchange`) and the
+per-grain sums go back to the owner.
 """
 
 import itertools
@@ -560,6 +563,8 @@ class Projector:
             δ (per axis) of the position they were computed at; only the others are recomputed. Its
             kernel is then centred up to δ away from the particle; ∫φ dx = Σ V_i and the transpose
             identity of `kernel_average` stay exact. δ = 0 reuses only for particles that did not move.
+        distributed: each rank gives `project` only its own grains of a distributed DEM, with their global
+            ids; `kernel_average` then returns their rows (owned order). Gaussian kernel only.
     """
 
     def __init__(
@@ -578,8 +583,12 @@ class Projector:
         warn: bool = True,
         max_weight_entries: int = 25_000_000,
         reuse_tolerance: float | None = None,
+        distributed: bool = False,
     ):
         gdim = mesh.geometry.dim
+        if distributed and kernel != "gaussian":
+            raise ValueError(f"kernel = {kernel!r} with distributed = True: allowed 'gaussian' only (the "
+                             "cell kernel's locator needs every grain on every rank)")
         if kernel not in ("gaussian", "cell"):
             raise ValueError(f"kernel = {kernel!r}: allowed 'gaussian' or 'cell'")
         if space not in ("DG0", "P1"):
@@ -640,6 +649,9 @@ class Projector:
             raise ValueError(f"reuse_tolerance = {reuse_tolerance}: allowed None or a length >= 0 [m]")
         self.reuse_tolerance = None if reuse_tolerance is None else float(reuse_tolerance)
         self._cache = None   # (xp at which each particle's weights were computed, ptr, tgt, w, Z_local)
+        self._cache_ids = None   # distributed: the global ids of the cached rows (the visitors)
+        self.distributed = bool(distributed)
+        self.exchange = None     # the GrainExchange of the distributed mode, made at the first `project`
         self.n_recomputed = 0
         self.locator = locator if locator is not None else CellLocator(mesh)
         self._m = md = self.locator._m
@@ -849,14 +861,39 @@ class Projector:
         )
         return (ptr, tgt, w, Z) if ok else None
 
-    def _weights(self, xp: np.ndarray, xs: np.ndarray):
+    def _remap_cache(self, ids: np.ndarray) -> None:
+        """Distributed mode: the cached weights re-indexed to this call's visitors (by global id).
+
+        A visitor that was not cached gets an infinitely far reference position, so it is recomputed.
+        """
+        old = self._cache_ids
+        if self._cache is None or old is None or np.array_equal(old, ids):
+            return
+        x0, ptr, tgt, w, z = self._cache
+        n = ids.size
+        pos = np.minimum(np.searchsorted(old, ids), max(old.size - 1, 0))
+        found = (old[pos] == ids) if old.size else np.zeros(n, dtype=bool)
+        o = np.where(found, pos, 0)
+        lens = np.where(found, ptr[o + 1] - ptr[o], 0) if old.size else np.zeros(n, dtype=np.int64)
+        new_ptr = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(lens, out=new_ptr[1:])
+        src = np.repeat(ptr[o] - new_ptr[:-1], lens) + np.arange(new_ptr[-1]) if n else np.zeros(0, np.int64)
+        x0n = np.where(found[:, None], x0[o] if old.size else 0.0, np.inf)
+        zn = np.where(found, z[o] if old.size else 0.0, 0.0)
+        self._cache = (x0n, new_ptr, np.ascontiguousarray(tgt[src]), np.ascontiguousarray(w[src]), zn)
+        self._cache_ids = ids.copy()
+
+    def _weights(self, xp: np.ndarray, xs: np.ndarray, ids: np.ndarray | None = None):
         """Gaussian weights of every particle, reusing those of particles within reuse_tolerance."""
+        if ids is not None and self.reuse_tolerance is not None:
+            self._remap_cache(ids)
         c = self._cache
         n = xp.shape[0]
         if self.reuse_tolerance is None or c is None or c[0].shape != xp.shape:
             csr = self._gauss_weights(xs)
             self.n_recomputed = n
             self._cache = None if csr is None else (xp.copy(), *csr)
+            self._cache_ids = None if ids is None else ids.copy()
             return None if csr is None else (csr[0], csr[1], csr[2], csr[3].copy())
         x0, ptr, tgt, w, z = c
         moved = np.flatnonzero(np.any(np.abs(xp - x0) > self.reuse_tolerance, axis=1))
@@ -865,7 +902,7 @@ class Projector:
             sub = self._gauss_weights(np.ascontiguousarray(xs[moved]))
             if sub is None:
                 self._cache = None
-                return self._weights(xp, xs)
+                return self._weights(xp, xs, ids)
             index = np.full(n, -1, dtype=np.int64)
             index[moved] = np.arange(moved.size)
             ptr, tgt, w = _k.csr_merge(ptr, tgt, w, index, sub[0], sub[1], sub[2])
@@ -905,6 +942,7 @@ class Projector:
         radius: float | np.ndarray,
         v: np.ndarray | None = None,
         drag_coefficient: np.ndarray | None = None,
+        ids: np.ndarray | None = None,
     ) -> ProjectedFields:
         """Project the particles (centres x, radii, velocities v, drag coefficients β_i).
 
@@ -913,6 +951,7 @@ class Projector:
             radius: radius per particle, scalar or shape (n,) [m]; V_i = 4/3 π r_i³.
             v: velocities, shape (n, 3) or (n, gdim) [m/s]; None: no ⟨v⟩_p, no B_v.
             drag_coefficient: β_i ≥ 0 with F_i = β_i (u − v_i), shape (n,) [kg/s]; None: no B.
+            ids: the grains' global ids (n,), with ``distributed=True`` only (this rank's own grains).
 
         Returns:
             ProjectedFields (the projector's own Functions, updated in place) with a report.
@@ -940,6 +979,12 @@ class Projector:
                 )
         else:
             beta = None
+        n_global, vol_owned = n, None
+        if self.distributed:
+            xp, r, v, beta, n_global, vol_owned = self._route(xp, r, v, beta, ids)
+            n = xp.shape[0]
+        elif ids is not None:
+            raise ValueError("ids are for distributed = True only")
 
         vol = (4.0 / 3.0) * np.pi * r**3
         depth = 1.0 if self.spanwise_depth is None else self.spanwise_depth
@@ -964,7 +1009,7 @@ class Projector:
             active = np.ones(n, dtype=bool)
             xs = np.ascontiguousarray(xp * self._gauss["scale"])
             state["xs"] = xs
-            csr = self._weights(xp, xs)
+            csr = self._weights(xp, xs, self.exchange.visitor_ids if self.distributed else None)
             if csr is not None:
                 Z = csr[3]
                 state["csr"] = csr[:3]
@@ -972,11 +1017,19 @@ class Projector:
                 Z = np.zeros(n)
                 empty = np.zeros((0, 1))
                 self._gauss_pass(0, xs, active, Z, empty, empty, empty)
-            if md.comm.size > 1:
+            if self.distributed:
+                Z = np.ascontiguousarray(self.exchange.sum_over_ranks(Z)[:, 0])
+            elif md.comm.size > 1:
                 md.comm.Allreduce(MPI.IN_PLACE, Z, op=MPI.SUM)
             state.update(gauss_active=active, Z=Z)
             fallback = Z <= 0.0
             n_fallback = int(fallback.sum())
+            if self.distributed and md.comm.allreduce(n_fallback, op=MPI.SUM):
+                bad = [int(i) for i in self.exchange.visitor_ids[fallback][:1]]
+                bad = [b for part in md.comm.allgather(bad) for b in part]
+                raise ValueError(f"grain {bad[0] if bad else '?'}: its Gaussian kernel puts no weight on "
+                                 "the mesh (centre outside it?); the distributed projection has no cell "
+                                 "fall-back")
             if n_fallback:
                 active &= ~fallback
                 self.locator.update(xp)
@@ -1015,8 +1068,55 @@ class Projector:
             if v is not None:
                 self.beta_v.x.array.reshape(-1, gdim)[self._vrows] = F[:, col : col + gdim] / m[:, None]
                 beta_v = self.beta_v
-        report = self._report(F[:, 0], float(q[:, 0].sum()), n, n_fallback)
+        vol_particles = float(q[:, 0].sum()) if vol_owned is None else vol_owned
+        report = self._report(F[:, 0], vol_particles, n_global, n_fallback)
         return ProjectedFields(self.phi, self.n, vp, beta_f, beta_v, report)
+
+    def _route(self, xp, r, v, beta, ids):
+        """Distributed mode: this rank's grains → the visitors of its cells (GrainExchange)."""
+        from vansfem.coupling.exchange import GrainExchange
+
+        md = self._m
+        n = xp.shape[0]
+        ids = np.asarray(ids).reshape(-1) if ids is not None else None
+        if ids is None or ids.shape != (n,):
+            raise ValueError(f"ids: distributed = True needs the global ids of the {n} grains given, got "
+                             f"{None if ids is None else ids.shape}")
+        n_global = int(md.comm.allreduce(n, op=MPI.SUM))
+        depth = 1.0 if self.spanwise_depth is None else self.spanwise_depth
+        vol_owned = md.comm.allreduce(float(np.sum((4.0 / 3.0) * np.pi * r**3 / depth)), op=MPI.SUM)
+        if self.width is None:
+            tot = md.comm.allreduce(float(np.sum(2.0 * r)), op=MPI.SUM)
+            if n_global == 0:
+                raise ValueError("width = None needs particles to take the mean diameter")
+            self.width = tot / n_global
+        if self._gauss is None:
+            self._setup_gaussian(self.width)
+        if self.exchange is None:
+            g = self._gauss
+            # a grain farther than cutoff·σ (per axis) from every quadrature point of the cells puts no
+            # weight on them; the quadrature points lie in the cells' node boxes (plus a round-off pad)
+            reach = g["R"] / g["scale"] * (1.0 + 1e-9)
+            lo = md.box_lo.min(axis=0) if md.n_cells else np.full(md.gdim, np.inf)
+            hi = md.box_hi.max(axis=0) if md.n_cells else np.full(md.gdim, -np.inf)
+            self.exchange = GrainExchange(md.comm, lo, hi, reach,
+                                          tuple(L is not None for L in self.periodic_lengths))
+        cols = [r[:, None]]
+        if v is not None:
+            cols.append(v)
+        if beta is not None:
+            cols.append(beta[:, None])
+        xv, cv = self.exchange.route(xp, ids, np.column_stack(cols) if n else np.zeros((0, sum(
+            c.shape[1] for c in cols))))
+        k = 1
+        rv = cv[:, 0]
+        vv = bv = None
+        if v is not None:
+            vv = cv[:, k: k + v.shape[1]]
+            k += v.shape[1]
+        if beta is not None:
+            bv = cv[:, k]
+        return xv, rv, vv, bv, n_global, vol_owned
 
     def _require_located(self, xp: np.ndarray, which: np.ndarray) -> None:
         bad = np.intersect1d(self.locator.missing, which)
@@ -1139,6 +1239,8 @@ class Projector:
         if st["cell_mask"] is not None:
             t = self._tab
             _k.cell_gather(st["cells"], st["xi"], st["cell_mask"], t.E, t.C, t.dofs, g, G)
+        if self.distributed:
+            return self.exchange.to_owners(G)
         if self._m.comm.size > 1:
             self._m.comm.Allreduce(MPI.IN_PLACE, G, op=MPI.SUM)
         return G

@@ -60,6 +60,13 @@ and the explicit force), and the grain gets (s'_i/β'_i) ΔF_i, ΔF_i = −V_i �
 grains use the predictor c_i = clip(1 + 3/(Δt_f β_i/m_i), 2.5, 8) φ_i/ε_i. Thresholds and factor come from
 the stability map of the slaved uniform mode (docs/coupling.md, "The implicit exchange").
 
+**On the distributed DEM** (``sim`` a `dem.parallel.DistributedSimulation`) every per-grain array of
+the coupling holds this rank's owned grains, in the DEM's owned order; the arrays that span a sub-cycle
+(ũ_i, (∇p)~_i, the debt c_i, β_i, v̄_i, and the implicit exchange's predictor) travel with their grains
+through the DEM's migrations (`DistributedSimulation.carry`); the projection routes the grains to the mesh
+ranks their kernels reach (`Projector(distributed=True)`); the ledger's grain sums are reduced over the
+ranks. docs/coupling.md, "On the distributed DEM".
+
 ``exchange="explicit"`` instead gives the fluid the grains' own drag Σ_i K_i β_i (v̄_i − ũ_i^n),
 with the fluid velocity of t^n (no implicit drag in u): the drag needs no pending term, but the scheme
 is only stable while Δt_f B/(ρ_f ε) is below about one (St → 0 needs an implicit exchange).
@@ -79,6 +86,7 @@ import ufl
 from dolfinx import fem
 from mpi4py import MPI
 
+from dem.parallel import DistributedSimulation
 from dem.simulation import Simulation, SimulationUnstable
 from vansfem.coupling.projection import Projector
 from vansfem.coupling.stability import EXCHANGES, STABILITY_FACTOR, exchange_sensitivity
@@ -89,6 +97,22 @@ __all__ = ["CouplingStabilityWarning", "CouplingUnstable", "ExchangeLedger", "VA
 
 PHI_PACKING_LIMIT = 0.74
 """Densest packing of equal spheres (Kepler): a projected φ above it means the run has gone wrong."""
+
+
+DISTRIBUTED_CHECKPOINT = ("checkpoints of a coupled run on the distributed DEM (dem.distributed = true) are "
+                          "not supported yet: run it without checkpoints or with dem.distributed = false")
+
+
+class _OwnedGrains:
+    """This rank's owned grains of a distributed DEM, as the coupling reads a ParticleState (copies)."""
+
+    def __init__(self, sim: DistributedSimulation) -> None:
+        self.ids = sim.global_ids
+        self.x = sim.owned("x")
+        self.v = sim.owned("v")
+        self.radius = sim.owned("radius")
+        self.mass = sim.owned("mass")
+        self.volume = 4.0 / 3.0 * np.pi * self.radius**3
 
 
 class CouplingStabilityWarning(UserWarning):
@@ -201,7 +225,20 @@ class VANSDEMCoupling:
         self.n_steps = 0
         g = np.asarray(sim.gravity, dtype=float)
         self._g = g
-        n = sim.n_particles
+        self.distributed = isinstance(sim, DistributedSimulation)
+        if self.distributed != projector.distributed:
+            raise ValueError(f"a {type(sim).__name__} needs a Projector with distributed = "
+                             f"{self.distributed}")
+        self._comm = sim.comm if self.distributed else None
+        self._d_ref = None
+        if self.distributed:
+            if sim.comm.Get_size() != solver.comm.Get_size() or sim.comm.Get_rank() != solver.comm.Get_rank():
+                raise ValueError("the distributed DEM and the mesh must use the same ranks")
+            # the mean diameter of all grains (the drag law's d), fixed: the radii do not change
+            r = sim.owned("radius")
+            tot = self._comm.allreduce(np.array([2.0 * float(r.sum()), float(r.size)]), op=MPI.SUM)
+            self._d_ref = float(tot[0] / tot[1])
+        n = sim.n_owned if self.distributed else sim.n_particles
         self._u_tilde = np.zeros((n, 3))      # ũ_i of the fluid the next sub-cycle uses
         self._gp_tilde = np.zeros((n, 3))     # (∇p)~_i likewise
         self._debt = np.zeros((n, 3))         # momentum owed to each particle [N s]
@@ -237,6 +274,29 @@ class VANSDEMCoupling:
         projector.vp.x.array[:] = 0.0
 
     # -- helpers ------------------------------------------------------------------------------------
+    def _grains(self):
+        """The grains the coupling acts on: the serial DEM's state, or this rank's owned grains (a copy)."""
+        return _OwnedGrains(self.sim) if self.distributed else self.sim.state
+
+    def _gsum(self, a: np.ndarray) -> np.ndarray:
+        """Σ_i a_i over all grains (every rank's owned grains in the distributed DEM)."""
+        s = a.sum(axis=0)
+        return self._comm.allreduce(s, op=MPI.SUM) if self.distributed else s
+
+    def _set_velocity(self, st, v: np.ndarray) -> None:
+        if self.distributed:
+            self.sim.set_owned_velocity(v)
+        else:
+            st.v[:] = v
+
+    def _carry(self, arrays: dict[str, np.ndarray]) -> None:
+        if self.distributed:
+            self.sim.carry(arrays)
+
+    def _carried(self, arrays: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The arrays of `_carry` after a DEM sub-cycle, in the grains' order then (migrated with them)."""
+        return self.sim.carried() if self.distributed else arrays
+
     def _integral(self, forms: list) -> np.ndarray:
         out = np.zeros(3)
         for k, f in enumerate(forms):
@@ -256,9 +316,9 @@ class VANSDEMCoupling:
         Laws with their own Re_p dependence (`DragLaw.needs_slip`: Di Felice, Beetstra, Gidaspow) get the
         grain's slip |ũ_i − v_i| when it is known (not at the initialisation, where the grains rest).
         """
-        state = self.sim.state
+        state = self._grains()
         d_i = 2.0 * state.radius
-        d_ref = float(d_i.mean())
+        d_ref = float(d_i.mean()) if self._d_ref is None else self._d_ref
         phi_c = np.clip(phi_i, 1e-12, None)
         # (3.1) is written for one diameter d; at φ → 0 it is Stokes' 3πηd, so each grain uses its own
         # d_i: V_i β(φ)/φ ∝ d_i³/d² → scale by (d_ref/d_i)².
@@ -293,8 +353,8 @@ class VANSDEMCoupling:
 
     def _project(self, v_mean: np.ndarray, beta_i: np.ndarray):
         t0 = time.perf_counter()
-        st = self.sim.state
-        fields = self.projector.project(st.x, st.radius, v=v_mean, drag_coefficient=beta_i)
+        st = self._grains()
+        fields = self.projector.project(st.x, st.radius, v=v_mean, drag_coefficient=beta_i, **self._ids(st))
         self.timings["projection"] += time.perf_counter() - t0
         rep = fields.report
         if not np.isfinite(rep.phi_peak) or rep.phi_peak > self.phi_max:
@@ -302,6 +362,9 @@ class VANSDEMCoupling:
                 f"projected solid fraction {rep.phi_peak:.4f} at {np.round(rep.phi_peak_location, 6)} "
                 f"exceeds phi_max = {self.phi_max} (the densest packing): stopping")
         return fields
+
+    def _ids(self, st) -> dict[str, np.ndarray]:
+        return {"ids": st.ids} if self.distributed else {}
 
     def _set_fluid_fields(self, fields) -> None:
         s = self.solver
@@ -326,9 +389,9 @@ class VANSDEMCoupling:
         With the particles at rest the steady solution is hydrostatic: the grains then start under
         their buoyant weight rather than their full weight.
         """
-        st = self.sim.state
+        st = self._grains()
         zero = np.zeros_like(st.v)
-        fields = self._project(zero, np.ones(self.sim.n_particles))
+        fields = self._project(zero, np.ones(st.v.shape[0]))
         phi_i = self._phi_at_particles()
         self._beta_i = self._particle_coefficients(phi_i, None)
         fields = self._project(st.v, self._beta_i)
@@ -345,7 +408,7 @@ class VANSDEMCoupling:
 
     def _pressure_force(self) -> np.ndarray:
         """−V_i (∇p^n)~_i (model A) or the buoyancy −ρ_f V_i g (model B) [N]."""
-        st = self.sim.state
+        st = self._grains()
         if self.model == "A":
             return -st.volume[:, None] * self._gp_tilde
         return -self.rho_f * st.volume[:, None] * self._g[None, :]
@@ -370,12 +433,14 @@ class VANSDEMCoupling:
         if abs(sim.dt - dt_p) > 1e-12 * dt_p:
             sim.dt = dt_p
         # 1. the DEM sub-cycle under the fluid of t^n
-        st = sim.state
+        st = self._grains()
         phi_i = self._phi_at_particles()
         slip = self._u_tilde - st.v
         beta_i = self._particle_coefficients(phi_i, slip)
         if not self._warned and not self._implicit:
-            tau_min = float(np.min(st.mass / np.maximum(beta_i, 1e-300)))
+            tau_min = float(np.min(st.mass / np.maximum(beta_i, 1e-300), initial=np.inf))
+            if self.distributed:
+                tau_min = self._comm.allreduce(tau_min, op=MPI.MIN)
             if dt_fluid > STABILITY_FACTOR * tau_min:
                 self._warned = True
                 warnings.warn(f"dt_fluid = {dt_fluid:.4g} s exceeds the coupling's stability bound "
@@ -385,6 +450,10 @@ class VANSDEMCoupling:
         payment = self.repayment * self._debt                # paid over this sub-cycle [N s]
         self._debt -= payment
         force = pressure_force + payment / dt_fluid
+        # the grain sums of what spans the sub-cycle are taken now; the per-grain arrays travel with
+        # their grains through the DEM's migrations (distributed DEM) and are read back after it
+        pressure_sum = self._gsum(pressure_force)
+        payment_sum = self._gsum(payment)
         t0 = time.perf_counter()
         if self._implicit:
             # continuity predictor: the slaved fluid's answer to the grain's own velocity change,
@@ -409,15 +478,27 @@ class VANSDEMCoupling:
             sim.set_external(force=force, drag_coefficient=beta_sub, drag_velocity=u_sub)
         else:
             sim.set_external(force=force, drag_coefficient=beta_i, drag_velocity=self._u_tilde)
+        span = {"beta_i": beta_i, "u_tilde": self._u_tilde, "gp_tilde": self._gp_tilde, "debt": self._debt,
+                "v_ref": self._v_ref}
+        if self._implicit:
+            span.update(c_i=self._c_i, u_sub=self._u_sub, theta=self._theta)
+        self._carry(span)
         try:
             sim.step(n_sub)
         except SimulationUnstable as err:
             raise CouplingUnstable(f"DEM sub-cycle at t = {sim.time:.6g} s: {err}") from err
         self.timings["dem"] += time.perf_counter() - t0
+        span = self._carried(span)
+        beta_i = span["beta_i"]
+        self._u_tilde, self._gp_tilde = span["u_tilde"], span["gp_tilde"]
+        self._debt, self._v_ref = span["debt"], span["v_ref"]
+        if self._implicit:
+            self._c_i, self._u_sub, self._theta = span["c_i"], span["u_sub"], span["theta"]
+        st = self._grains()
         impulse = sim.drag_impulse()                         # J_i [N s]
         if self._implicit:
-            return self._implicit_exchange(dt_fluid, n_sub, beta_i, impulse, pressure_force)
-        gained = impulse.sum(axis=0) + payment.sum(axis=0)
+            return self._implicit_exchange(dt_fluid, n_sub, beta_i, impulse, pressure_sum)
+        gained = self._gsum(impulse) + payment_sum
         v_mean = np.where(beta_i[:, None] > 0,
                           self._u_tilde - impulse / (np.maximum(beta_i, 1e-300)[:, None] * dt_fluid),
                           st.v)
@@ -442,10 +523,10 @@ class VANSDEMCoupling:
             self._debt += dt_fluid * beta_i[:, None] * (u_new - self._u_tilde)
         if self.model == "A":
             self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
-            self.ledger.pressure_particles += dt_fluid * pressure_force.sum(axis=0)
+            self.ledger.pressure_particles += dt_fluid * pressure_sum
         self.ledger.fluid_loss += loss
         self.ledger.particle_gain += gained
-        self.ledger.pending = self._debt.sum(axis=0)
+        self.ledger.pending = self._gsum(self._debt)
         self._u_tilde, self._gp_tilde = u_new, gp_new
         self._beta_i = beta_i
         self.n_steps += 1
@@ -455,10 +536,13 @@ class VANSDEMCoupling:
                 "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
 
     def _implicit_exchange(self, dt_fluid: float, n_sub: int, beta_i: np.ndarray, impulse: np.ndarray,
-                           pressure_force: np.ndarray) -> dict[str, Any]:
-        """Steps 2–4 of ``exchange="implicit"`` (module docstring): the grains' response in the fluid."""
-        sim, solver = self.sim, self.solver
-        st = sim.state
+                           pressure_sum: np.ndarray) -> dict[str, Any]:
+        """Steps 2–4 of ``exchange="implicit"`` (module docstring): the grains' response in the fluid.
+
+        ``pressure_sum``: Σ_i of the pressure force the grains felt over the sub-cycle [N].
+        """
+        solver = self.solver
+        st = self._grains()
         # s_i and γ_i = m_i s_i: the exact sensitivity of the sub-cycle's velocity and drag impulse to ũ_i
         c_i = self._c_i
         s_i = exchange_sensitivity(beta_i * (1.0 + c_i), st.mass, dt_fluid / n_sub, n_sub) / (1.0 + c_i)
@@ -473,6 +557,8 @@ class VANSDEMCoupling:
         # 2. the grains at t^{n+1} on the mesh: B = Σ K_i γ_i/Δt_f, B_v = Σ K_i (γ_i/Δt_f) w_i
         theta = self._theta
         pressure = bool(theta.any())
+        if self.distributed:
+            pressure = bool(self._comm.allreduce(pressure, op=MPI.LOR))
         if pressure:
             # model A, θ_i = 1: the share κ_i = 1 − m_i s'_i/(β'_i Δt_f) of a held force that the grain's
             # drag hands to the fluid within the step (∂J_i/∂F_i = −κ_i Δt_f), taken implicitly in p: the
@@ -482,7 +568,8 @@ class VANSDEMCoupling:
                              1.0 - st.mass * s_sub / (np.maximum(b_sub, 1e-300) * dt_fluid), 0.0)
             kappa = np.clip(kappa, 0.0, 1.0)
             t0 = time.perf_counter()
-            phi_kappa = self.projector.project(st.x, st.radius, drag_coefficient=kappa * st.volume)
+            phi_kappa = self.projector.project(st.x, st.radius, drag_coefficient=kappa * st.volume,
+                                               **self._ids(st))
             self.timings["projection"] += time.perf_counter() - t0
             solver.pressure_weight.x.array[:] = phi_kappa.beta.x.array
             self._grad_p.interpolate(self._grad_p_expr)                # ∇p^n
@@ -508,24 +595,25 @@ class VANSDEMCoupling:
         # response to the new pressure force, (s'_i/β'_i) ΔF_i with ΔF_i = −V_i Δ(∇p)~_i; the ledger
         t0 = time.perf_counter()
         v_before = st.v.copy()
-        st.v[:] = v_before + s_i[:, None] * (u_new - self._u_tilde)
+        v_new = v_before + s_i[:, None] * (u_new - self._u_tilde)
         if pressure:
             d_force = np.where(theta[:, None], -st.volume[:, None] * (gp_new - gp_n), 0.0)
-            st.v[:] += (s_sub / np.maximum(b_sub, 1e-300))[:, None] * d_force
-        correction = st.mass[:, None] * (st.v - v_before)    # measured on the grains [N s]
+            v_new += (s_sub / np.maximum(b_sub, 1e-300))[:, None] * d_force
+        self._set_velocity(st, v_new)
+        correction = st.mass[:, None] * (v_new - v_before)    # measured on the grains [N s]
         # the fluid's exchange: the drag, less the explicit force, plus the implicit ∫φ_κ∇p^{n+1}
         loss = dt_fluid * (self._integral(self._drag_forms) - self._integral(self._force_forms))
         if pressure:
             loss += dt_fluid * self._integral(self._kappa_forms)
             # the grains' drag gain: J + correction − (the direct pressure impulse of ΔF, Δt_f ΔF)
             correction = correction - dt_fluid * d_force
-            pressure_force = pressure_force + d_force        # the grains' pressure force is F^{n+1}
+            pressure_sum = pressure_sum + self._gsum(d_force)   # the grains' pressure force is F^{n+1}
         if self.model == "A":
             self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
-            self.ledger.pressure_particles += dt_fluid * pressure_force.sum(axis=0)
+            self.ledger.pressure_particles += dt_fluid * pressure_sum
         self.ledger.fluid_loss += loss
-        self.ledger.particle_gain += impulse.sum(axis=0) + correction.sum(axis=0)
-        self.ledger.pending = self._debt.sum(axis=0)
+        self.ledger.particle_gain += self._gsum(impulse) + self._gsum(correction)
+        self.ledger.pending = self._gsum(self._debt)
         self._u_tilde, self._gp_tilde = u_new, gp_new
         self._beta_i = beta_i
         self.n_steps += 1
@@ -556,6 +644,8 @@ class VANSDEMCoupling:
         one-time warnings already given and the wall-time split of the summary.
         The solver's and the projector's states are their own `state_dict`s.
         """
+        if self.distributed:
+            raise RuntimeError(DISTRIBUTED_CHECKPOINT)
         out: dict[str, Any] = {f"ledger.{k}": getattr(self.ledger, k).copy() for k in self._LEDGER}
         out.update({"u_tilde": self._u_tilde.copy(), "gp_tilde": self._gp_tilde.copy(),
                     "debt": self._debt.copy(), "beta_i": self._beta_i.copy(), "v_ref": self._v_ref.copy(),
@@ -566,6 +656,8 @@ class VANSDEMCoupling:
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
         """Restore a :meth:`state_dict` (the same grains: N checked)."""
+        if self.distributed:
+            raise RuntimeError(DISTRIBUTED_CHECKPOINT)
         n = self.sim.n_particles
         saved = np.asarray(d["debt"]).shape
         if saved != (n, 3):
