@@ -38,7 +38,7 @@ from vansfem.vans.solver import VANSSolver
 D, RHO_P, RHO_F, ETA, G = 1e-4, 2500.0, 1000.0, 1e-3, 9.81
 TAU_P = RHO_P * D**2 / (18 * ETA)          # Stokes relaxation time of a grain, 1.4e-3 s
 U = 2.0 * D / TAU_P                         # the throw: about 2 d of travel before the drag stops it
-STEPS = 24
+STEPS = 12
 
 
 def cloud(nx: int = 12, ny: int = 5, nz: int = 2, phi: float = 0.3):

@@ -1,0 +1,69 @@
+"""The VANS/DEM coupling on the distributed DEM agrees with the replicated one (one ``mpiexec -n 2`` spawn).
+
+mpi_coupling_cases.py runs a thrown, settling cloud of 120 grains for 12 fluid steps (semi-implicit and
+implicit exchange) on a 2-rank mesh: with every grain on every rank (`dem.simulation.Simulation`, the
+reference), on the distributed DEM (`dem.parallel.DistributedSimulation`, slab bound in the cloud, so grains
+migrate; DOLFINx's mesh parts are not the slabs, so grains are routed to other mesh ranks), the reference
+with the grains given in another order, and the reference on one rank (another mesh partition).
+
+Tolerance: the distributed run sums the same terms in another order (the DEM's contact forces, the
+per-grain kernel sums over the mesh ranks), so it can equal the reference only to round-off amplified by the
+dynamics. Its size is measured in the same spawn: the reference with shuffled grains differs from itself by
+δ_order (another summation order of the same physics); the distributed run must be within 10 δ_order plus
+a floor of 10⁻¹³ d (positions) and 10⁻¹² U (velocities). A grain array left behind at a migration or a cell sort (ũ_i,
+the debt, v̄_i) or a grain missing from a mesh rank shows up far above that (measured on one rank, where
+only the DEM's cell sort permutes the grains: not carrying the arrays gives Δx = 0.04 d and Δv = 0.05 U
+after 12 steps; on two ranks the arrays no longer match the owned grains in size). The exchange ledger (fluid loss = grain gain + pending,
+module docstring of vansfem/coupling/step.py) must close to round-off on both.
+"""
+
+import json
+from pathlib import Path
+
+import pytest
+
+HERE = Path(__file__).parent
+
+pytestmark = [pytest.mark.fluid, pytest.mark.mpi]
+
+FLOOR_X, FLOOR_V = 1e-13, 1e-12      # d, U
+EXCHANGES = ("semi-implicit", "implicit")
+
+
+@pytest.fixture(scope="module")
+def res(run_mpi):
+    proc = run_mpi(HERE / "mpi_coupling_cases.py", n=2, timeout=600)
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize("exchange", EXCHANGES)
+def test_mpi_distributed_dem_coupling_agrees_with_replicated(res, exchange):
+    r = res[exchange]
+    dist, order = r["distributed"], r["shuffled"]
+    assert dist["dx_d"] <= 10 * order["dx_d"] + FLOOR_X, r
+    assert dist["dv"] <= 10 * order["dv"] + FLOOR_V, r
+    # the momentum exchanged (the ledger's two sides, summed over the run)
+    for key in ("dloss", "dgain"):
+        assert dist[key] <= 10 * order[key] + 1e-14, (key, r)
+
+
+@pytest.mark.parametrize("exchange", EXCHANGES)
+def test_mpi_distributed_dem_coupling_migrates_routes_and_keeps_the_ledger(res, exchange):
+    r = res[exchange]
+    assert r["migrated"] > 0                         # grains crossed the slab bound with their arrays
+    assert sum(r["owned"]) == 120 and min(r["owned"]) > 0
+    # grains whose kernel reaches both mesh parts are on both: the routing did something
+    assert sum(r["visitors"]) > sum(r["owned"])
+    assert r["travel_d"] > 2.0
+    for residual in r["residual"]:                   # fluid loss = grain gain + pending, to round-off
+        assert residual < 1e-13
+
+
+def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
+    # another mesh partition (1 rank) sums the fluid in another order too: the reference on 2 ranks
+    # against the same on 1 rank is that sensitivity
+    r = res["semi-implicit"]
+    d1, partition = r["distributed_vs_1_rank"], r["replicated_vs_1_rank"]
+    sens = max(partition["dx_d"], r["shuffled"]["dx_d"])
+    assert d1["dx_d"] <= 10 * sens + FLOOR_X, r
+    assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
