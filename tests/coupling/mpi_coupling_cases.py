@@ -60,8 +60,8 @@ def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None
     contact = ContactModel(stiffness_normal=1.0, restitution=0.5, friction=0.3)
     dt_f = 0.2 * TAU_P
     if kind == "distributed":
-        sim = DistributedSimulation(state, contact, domain, comm=comm, gravity=(0.0, -G, 0.0),
-                                    bounds=np.array([0.0, 0.5 * lx + 0.3 * D, lx]) if comm.size == 2 else None)
+        bounds = np.array([0.0, 0.5 * lx + 0.3 * D, lx]) if comm.size == 2 else None
+        sim = DistributedSimulation(state, contact, domain, comm=comm, gravity=(0.0, -G, 0.0), bounds=bounds)
     else:
         sim = Simulation(state, contact, domain, gravity=(0.0, -G, 0.0))
     n_sub = max(1, math.ceil(dt_f / sim.dt))

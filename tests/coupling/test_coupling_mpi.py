@@ -6,15 +6,16 @@ reference), on the distributed DEM (`dem.parallel.DistributedSimulation`, slab b
 migrate; DOLFINx's mesh parts are not the slabs, so grains are routed to other mesh ranks), the reference
 with the grains given in another order, and the reference on one rank (another mesh partition).
 
-Tolerance: the distributed run sums the same terms in another order (the DEM's contact forces, the
-per-grain kernel sums over the mesh ranks), so it can equal the reference only to round-off amplified by the
-dynamics. Its size is measured in the same spawn: the reference with shuffled grains differs from itself by
-δ_order (another summation order of the same physics); the distributed run must be within 10 δ_order plus
-a floor of 10⁻¹³ d (positions) and 10⁻¹² U (velocities). A grain array left behind at a migration or a cell sort (ũ_i,
+Tolerance: the distributed run sums the same terms in another order (the DEM's contact forces, the per-grain
+kernel sums over the mesh ranks), so it can equal the reference only to round-off amplified by the dynamics.
+Its size is measured in the same spawn: the reference with shuffled grains differs from itself by δ_order
+(another summation order of the same physics); the distributed run must be within 10 δ_order plus a floor of
+10⁻¹³ d (positions) and 10⁻¹² U (velocities). A grain array left behind at a migration or a cell sort (ũ_i,
 the debt, v̄_i) or a grain missing from a mesh rank shows up far above that (measured on one rank, where
 only the DEM's cell sort permutes the grains: not carrying the arrays gives Δx = 0.04 d and Δv = 0.05 U
-after 12 steps; on two ranks the arrays no longer match the owned grains in size). The exchange ledger (fluid loss = grain gain + pending,
-module docstring of vansfem/coupling/step.py) must close to round-off on both.
+after 12 steps; on two ranks the arrays no longer match the owned grains in size). The exchange ledger
+(fluid loss = grain gain + pending, module docstring of vansfem/coupling/step.py) must close to round-off on
+both.
 """
 
 import json

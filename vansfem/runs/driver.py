@@ -624,6 +624,10 @@ def run(scene: Scene | None, out: str | Path | None = None, *, progress: bool = 
             raise ValueError(f"checkpoint_every = {checkpoint_every!r} is out of range: allowed (0, inf) "
                              "(in sqrt(H_i/g))")
         checkpoint_every = float(checkpoint_every)
+    if checkpoint_every is not None and scene.dem.distributed:
+        raise ValueError(f"checkpoint_every = {checkpoint_every!r} is out of range for dem.distributed = "
+                         "true: allowed None (checkpoints of the coupled distributed run are not supported "
+                         "yet)")
     if checkpoint_every is not None or resume is not None:
         if not hasattr(Simulation, "state_dict"):
             raise RunError("checkpoints need dem.simulation.Simulation.state_dict, which this DEM lacks")

@@ -218,8 +218,11 @@ class VANSModel:
                                    spanwise_depth=spanwise, space="DG0",
                                    periodic_lengths=None if f.dimension == "2d" else (None, None, si.L_z),
                                    quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d,
-                                   phi_max=PHI_DENSE, warn=False)
-        self.coupling = VANSDEMCoupling(setup.sim, self.solver, self.projector,
+                                   phi_max=PHI_DENSE, warn=False, distributed=setup.scene.dem.distributed)
+        # dem.distributed: the coupling steps the distributed DEM itself; the driver reads it through
+        # `preparation.DistributedRunDEM` (synced at each record); no checkpoints yet
+        self.can_checkpoint = not setup.scene.dem.distributed
+        self.coupling = VANSDEMCoupling(getattr(setup.sim, "dem", setup.sim), self.solver, self.projector,
                                         drag, rho_f=si.rho_f,
                                         eta=si.eta, n_sub=setup.n_sub,
                                         reynolds_correction=f.reynolds_correction, deps_dt=f.deps_dt,
@@ -323,7 +326,9 @@ class VANSModel:
                 fh.write(f"{r.t!r},{r.dt!r},{r.cfl:.6g},{r.limit},{n}\n")
 
     def record(self) -> dict[str, float]:
-        """The relative fluid volume lost in the last step."""
+        """The relative fluid volume lost in the last step (and a sync of the distributed DEM's grains)."""
+        if hasattr(self.sim, "sync"):
+            self.sim.sync()
         return {"mass_residual": self.mass_residual}
 
     def write(self, t: float) -> None:

@@ -11,7 +11,9 @@ rule); φ_i is reported for the parent (measured ≥ 2 d from every boundary) an
 (walls included, so lower). The same preparation serves the dry, VANS and IBM runs.
 
 Rank 0 prepares (or loads) the column and broadcasts it; a failure there is raised on every rank
-(`vansfem.runs.failure.collective`), never left to hang the others in the broadcast.
+(`vansfem.runs.failure.collective`), never left to hang the others in the broadcast. With
+``dem.distributed = true`` each rank then keeps the grains of its slab (`dem.parallel.DistributedSimulation`)
+and the driver reads the DEM through `DistributedRunDEM`.
 """
 
 from __future__ import annotations
@@ -34,8 +36,70 @@ from vansfem.runs.failure import collective, inject_fault
 from vansfem.runs.scene import PREPARATION_MINIMUM, GeometryParameters, Scene
 from vansfem.runs.si import SIValues
 
-__all__ = ["CollapseSetup", "cached_column_path", "column_spec", "contact_model", "parent_scene", "prepare",
-           "prepare_column_checked"]
+__all__ = ["CollapseSetup", "DistributedRunDEM", "cached_column_path", "column_spec", "contact_model",
+           "parent_scene", "prepare", "prepare_column_checked"]
+
+
+class DistributedRunDEM:
+    """A `dem.parallel.DistributedSimulation` as the collapse driver reads a serial `Simulation`.
+
+    The driver reads the grains (``state``), the contact count and the elastic energy on rank 0, at its
+    records. On the distributed DEM these are a gather and reductions, so :meth:`sync` (collective; the
+    fluid model's ``record`` calls it on every rank) takes them: rank 0 then holds every grain (for the
+    time series and the output files, not for the time loop), the other ranks their own. Everything else
+    is the distributed DEM's (time, n_steps, dt, remove_wall, …). Checkpoints are refused.
+
+    Attributes:
+        dem: the distributed DEM.
+    """
+
+    def __init__(self, dem: Any) -> None:
+        self.dem = dem
+        self._state: ParticleState | None = None
+        self._contacts = 0
+        self._e_el = 0.0
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.dem, name)
+
+    def sync(self) -> None:
+        """Gather the grains on rank 0 (by global id) and reduce the contacts and the elastic energy."""
+        d = self.dem
+        mine = {"id": d.global_ids, "x": d.owned("x"), "v": d.owned("v"), "omega": d.owned("omega"),
+                "radius": d.owned("radius"), "density": d.owned("density")}
+        parts = d.comm.gather(mine, root=0)
+        if parts is not None:
+            got = {k: np.concatenate([q[k] for q in parts]) for k in mine}
+            srt = np.argsort(got["id"], kind="stable")
+            got = {k: v[srt] for k, v in got.items()}
+        else:
+            got = mine
+        self._state = ParticleState(got["x"], got["v"], got["omega"], got["radius"], got["density"])
+        self._contacts = d.contacts()
+        self._e_el = d.elastic_energy()
+
+    @property
+    def state(self) -> ParticleState:
+        """The grains at the last :meth:`sync` (every grain on rank 0)."""
+        if self._state is None:
+            self.sync()
+        return self._state
+
+    def contacts(self) -> int:
+        """Contacts of all ranks at the last :meth:`sync`."""
+        return self._contacts
+
+    def elastic_energy(self) -> float:
+        """Elastic energy of all ranks at the last :meth:`sync` [J]."""
+        return self._e_el
+
+    def state_dict(self) -> dict:
+        """Refused: no checkpoints of the coupled distributed run yet."""
+        from vansfem.coupling.step import DISTRIBUTED_CHECKPOINT
+
+        raise RuntimeError(DISTRIBUTED_CHECKPOINT)
+
+    load_state_dict = state_dict
 
 
 def contact_model(scene: Scene, si: SIValues) -> ContactModel:
@@ -194,6 +258,15 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
         # the DEM step t_c/dt_safety, shortened so that N_sub steps fill one fluid step exactly
         n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
         sim.dt = si.dt_fluid / n_sub
+    if scene.dem.distributed:
+        # every rank holds the broadcast column; each keeps the grains of its slab (balanced by count)
+        from mpi4py import MPI
+
+        from dem.parallel import DistributedSimulation
+
+        dist = DistributedSimulation(state, contact, domain(), comm=MPI.COMM_WORLD if comm is None else comm,
+                                     gravity=(0.0, -si.g, 0.0), dt=sim.dt, dt_safety=scene.contact.dt_safety)
+        sim = DistributedRunDEM(dist)
     geometry = CollapseGeometry(L_i=L_i, H_i=H_i, d=si.d, g=si.g, L_x=si.L_x, L_z=si.L_z)
     phi_whole = float(np.sum(4.0 / 3.0 * np.pi * state.radius**3)) / (L_i * H_i * si.L_z)
     if cut:

@@ -37,6 +37,7 @@ from vansfem.vans.closures import DragLaw, closure_laws
 
 __all__ = [
     "ContactParameters",
+    "DEMParameters",
     "FluidParameters",
     "GeometryParameters",
     "OutputParameters",
@@ -404,6 +405,24 @@ class OutputParameters:
         dataclasses.replace(self)
 
 
+@section("dem")
+class DEMParameters:
+    """How the DEM runs on MPI ranks.
+
+    Attributes:
+        distributed: false (default): every rank holds and integrates every grain (the replicated DEM);
+            true: each rank integrates the grains of its slab along x (`dem.parallel.DistributedSimulation`),
+            and the VANS coupling routes them to the mesh ranks their kernels reach (docs/coupling.md, "On
+            the distributed DEM"). VANS scenes only (fluid.model A or B); no checkpoints yet.
+    """
+
+    distributed: bool = False
+
+    def validate(self) -> None:
+        """Raise `SceneError` for out-of-range DEM parameters (checked on construction too)."""
+        dataclasses.replace(self)
+
+
 _SECTIONS = {
     "geometry": GeometryParameters,
     "particles": ParticleParameters,
@@ -411,6 +430,7 @@ _SECTIONS = {
     "fluid": FluidParameters,
     "time": TimeParameters,
     "output": OutputParameters,
+    "dem": DEMParameters,
 }
 
 
@@ -442,6 +462,7 @@ class Scene:
     fluid: FluidParameters = field(default_factory=FluidParameters)
     time: TimeParameters = field(default_factory=TimeParameters)
     output: OutputParameters = field(default_factory=OutputParameters)
+    dem: DEMParameters = field(default_factory=DEMParameters)
 
     SECTIONS: ClassVar[dict[str, type]] = _SECTIONS
 
@@ -480,6 +501,8 @@ class Scene:
                 f"{c.friction:g}: allowed [{loosest:.4f}, {upper}]: the column preparation relaxes the "
                 f"bed under this friction and cannot hold it looser (measured loosest + scatter - half "
                 f"the preparation tolerance, docs/reliability.md); {hint}")
+        check("dem.distributed", self.dem.distributed, not self.dem.distributed or f.model in ("A", "B"),
+              f"false for fluid.model = {f.model!r} (the distributed DEM runs the VANS scenes only)")
         g = self.geometry
         if self.time.cfl is not None:
             check("time.cfl", self.time.cfl, f.model in ("A", "B"),
