@@ -7,8 +7,12 @@ Measured:
          (A/B in the same process). dem_speedup_2_ranks = T(serial Simulation) / T(2 ranks); also against
          the distributed code on 1 rank. Per rank: owned and ghost grains, the halo fraction n_ghost/n_own,
          the time per step in the kernels, ghost updates, rebuilds (migration) and reductions.
-  demo   `demos/immersed_collapse.py --out DIR` under `mpiexec -n 1` and `-n 2`: wall_time_s of its
-         summary.json, demo_speedup_2_ranks = T(1) / T(2).
+  demo   `demos/immersed_collapse.py --out DIR` on 1 rank (the replicated DEM, the default), on 2 ranks
+         with the distributed DEM (`--distributed-dem`, scene key dem.distributed) and on 2 ranks replicated:
+         wall_time_s of its summary.json, demo_speedup_2_ranks = T(1 rank) / T(2 ranks, distributed DEM),
+         demo_speedup_2_ranks_replicated = T(1) / T(2, replicated); per run the CPU seconds of all ranks
+         (user + sys, mpiexec's children) and the summary's split (timings_s: DEM, projection, fluid
+         assembly and solve, interpolation, output), the runout and T95 (rank 0's timings).
 Model (§4): the per-rank cost fitted to the measured rows, T_busy = a (n_own + n_ghost) + c (T_busy: the
 kernels and the rebuilds, without the ghost updates and reductions), plus the ghost messages and the
 reductions of an assumed cluster network (latency α, bandwidth B: stated in the output, not measured here),
@@ -18,6 +22,7 @@ Usage (the whole measurement, one command, on a quiet machine with ≥ 2 free co
   python benchmarks/parallel_scaling.py > scaling.json
   python benchmarks/parallel_scaling.py --quick        # small sizes: tests the script (numbers meaningless)
   python benchmarks/parallel_scaling.py --skip-demo    # the DEM part only
+  python benchmarks/parallel_scaling.py --demo-only --demo-end-time 4   # the demo only, to t√(g/H_i) = 4
   python benchmarks/parallel_scaling.py --model-only   # the projection with the documented 1-rank cost
 """
 
@@ -149,19 +154,35 @@ def measure_dem(quick: bool, ranks: list[int], tmp: Path) -> dict:
     return res
 
 
-def measure_demo(quick: bool, ranks: list[int], tmp: Path) -> dict:
-    out: dict = {}
-    for p in ranks:
-        folder = tmp / f"demo_{p}"
+def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | None = None) -> dict:
+    import resource
+
+    out: dict = {"end_time": end_time, "quick": quick}
+    runs = [(p, False) for p in ranks] + [(p, True) for p in ranks if p > 1]
+    for p, dist in runs:
+        key = f"{p}_distributed" if dist else str(p)
+        folder = tmp / f"demo_{key}"
         args = [str(ROOT / "demos" / "immersed_collapse.py"), "--out", str(folder)]
         if quick:
-            args += ["--quick", "--end-time", "0.3"]
+            args += ["--quick"]
+        if end_time is not None:
+            args += ["--end-time", str(end_time)]
+        if dist:
+            args += ["--distributed-dem"]
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         _spawn(p, args, timeout=7200)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         summary = json.loads((folder / "summary.json").read_text())
-        out[str(p)] = {"wall_time_s": summary["wall_time_s"],
-                       **{k: summary[k] for k in ("runout", "t95") if k in summary}}
+        out[key] = {"ranks": p, "distributed_dem": dist, "wall_time_s": summary["wall_time_s"],
+                    "cpu_s_all_ranks": cpu,
+                    "timings_s_rank0": summary.get("timings_s"),
+                    **{k: summary[k] for k in ("runout", "T95", "fluid_steps", "n_particles", "n_fluid_dofs",
+                                               "exchange_residual", "t_end_star") if k in summary}}
+    if "1" in out and "2_distributed" in out:
+        out["demo_speedup_2_ranks"] = out["1"]["wall_time_s"] / out["2_distributed"]["wall_time_s"]
     if "1" in out and "2" in out:
-        out["demo_speedup_2_ranks"] = out["1"]["wall_time_s"] / out["2"]["wall_time_s"]
+        out["demo_speedup_2_ranks_replicated"] = out["1"]["wall_time_s"] / out["2"]["wall_time_s"]
     return out
 
 
@@ -225,6 +246,9 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small sizes, to test the script")
     ap.add_argument("--skip-demo", action="store_true", help="the DEM part only")
+    ap.add_argument("--demo-only", action="store_true", help="the demo part only")
+    ap.add_argument("--demo-end-time", type=float, default=None,
+                    help="the demo's --end-time t√(g/H_i) (a reduced demo; default: the demo's own)")
     ap.add_argument("--ranks", default="1,2", help="rank counts (default 1,2)")
     ap.add_argument("--model-only", action="store_true",
                     help="the projection alone, with the single-rank cost of docs/dem.md (108 ns per "
@@ -250,13 +274,19 @@ def main(argv: list[str] | None = None) -> int:
                     "load_average_1min": os.getloadavg()[0]}
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
+        if not args.skip_demo:
+            demo = measure_demo(args.quick, ranks, Path(tmp), args.demo_end_time)
+            result["demo_speedup_2_ranks"] = demo.get("demo_speedup_2_ranks")
+            result["demo"] = demo
+        if args.demo_only:
+            result["wall_s"] = time.perf_counter() - t0
+            result["load_average_1min_end"] = os.getloadavg()[0]
+            json.dump(result, sys.stdout, indent=1)
+            sys.stdout.write("\n")
+            return 0
         dem = measure_dem(args.quick, ranks, Path(tmp))
         result["dem_speedup_2_ranks"] = dem.get("dem_speedup_2_ranks")
         result["dem"] = dem
-        if not args.skip_demo:
-            demo = measure_demo(args.quick, ranks, Path(tmp))
-            result["demo_speedup_2_ranks"] = demo.get("demo_speedup_2_ranks")
-            result["demo"] = demo
     big = [r for r in dem["runs"] if r["n_particles"] == dem["n_particles"]]
     result["per_rank_cost_ns_per_particle_step"] = {
         str(r["ranks"]): [1e9 * q["busy_s_per_step"] / q["n_owned"] for q in r["per_rank"]] for r in big}

@@ -222,6 +222,10 @@ class VANSDEMCoupling:
         self.ledger = ExchangeLedger(resolved=self.gdim)
         self.timings: dict[str, float] = dict.fromkeys(
             ("dem", "projection", "fluid_assembly", "fluid_solve", "interpolation", "other"), 0.0)
+        if isinstance(sim, DistributedSimulation):
+            # of "dem": the distributed DEM's communication (rebuilds with migration, ghost updates, the
+            # reductions; their waits include the other rank's imbalance), from its own timers
+            self.timings.update(dict.fromkeys(("dem_rebuild", "dem_ghost_update", "dem_allreduce"), 0.0))
         self.n_steps = 0
         g = np.asarray(sim.gravity, dtype=float)
         self._g = g
@@ -483,11 +487,15 @@ class VANSDEMCoupling:
         if self._implicit:
             span.update(c_i=self._c_i, u_sub=self._u_sub, theta=self._theta)
         self._carry(span)
+        timers = dict(sim.timers) if self.distributed else None
         try:
             sim.step(n_sub)
         except SimulationUnstable as err:
             raise CouplingUnstable(f"DEM sub-cycle at t = {sim.time:.6g} s: {err}") from err
         self.timings["dem"] += time.perf_counter() - t0
+        if timers is not None:
+            for k in ("rebuild", "ghost_update", "allreduce"):
+                self.timings["dem_" + k] += sim.timers[k] - timers[k]
         span = self._carried(span)
         beta_i = span["beta_i"]
         self._u_tilde, self._gp_tilde = span["u_tilde"], span["gp_tilde"]
