@@ -630,6 +630,19 @@ class VANSDEMCoupling:
                 "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
                 "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
 
+    def distributed_stats(self) -> dict[str, Any] | None:
+        """Per rank (collective): owned grains, visitors, migrations, slab and time split; None if replicated.
+
+        The visitors are the grains its mesh cells received for the projection; the time split is the
+        coupling's `timings` [s] on that rank.
+        """
+        if not self.distributed:
+            return None
+        sim, ex = self.sim, self.projector.exchange
+        mine = {**sim.stats(), "n_visitors": 0 if ex is None else ex.n_visitors,
+                "timings_s": dict(self.timings)}
+        return {"per_rank": self._comm.allgather(mine)}
+
     def _explicit_force(self, fields) -> None:
         """Explicit drag: the fluid gets f = Σ_i K_i β_i (v̄_i − ũ_i^n) (B_v of the relative velocity), no β.
 

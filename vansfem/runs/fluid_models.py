@@ -367,6 +367,8 @@ class VANSModel:
         t_unit = self.si.time_unit
         a = self.above_phi_max
         extra = {"fluid_step_history": self.step_history()} if self.adaptive else {}
+        if self.coupling.distributed:
+            extra["distributed_dem"] = self.coupling.distributed_stats()
         return {**extra, "n_fluid_dofs": self.num_dofs, "n_sub": self.n_sub, "dt_fluid": self.si.dt_fluid,
                 "exchange_residual": float(np.abs(led.residual).max() / led.scale),
                 "pressure_lag_relative": float(np.abs(led.pressure_lag).max()
