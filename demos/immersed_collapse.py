@@ -105,5 +105,6 @@ if summary["n_ranks"] == 1 or __import__("mpi4py.MPI").MPI.COMM_WORLD.rank == 0:
                  "paraview/particles.pvd"):
         assert (out / name).exists(), name
     assert json.loads((out / "summary.json").read_text())["n_particles"] == summary["n_particles"]
-if not args.quick:
+if not args.quick and args.end_time == parser.get_default("end_time"):
+    # a shorter --end-time stops the run before rest (the reduced demo of benchmarks/parallel_scaling.py)
     assert summary["status"] == "at rest", summary["status"]
