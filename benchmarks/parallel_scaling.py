@@ -178,7 +178,8 @@ def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | Non
                     "cpu_s_all_ranks": cpu,
                     "timings_s_rank0": summary.get("timings_s"),
                     **{k: summary[k] for k in ("runout", "T95", "fluid_steps", "n_particles", "n_fluid_dofs",
-                                               "exchange_residual", "t_end_star") if k in summary}}
+                                               "exchange_residual", "t_end_star", "distributed_dem")
+                       if k in summary}}
     if "1" in out and "2_distributed" in out:
         out["demo_speedup_2_ranks"] = out["1"]["wall_time_s"] / out["2_distributed"]["wall_time_s"]
     if "1" in out and "2" in out:

@@ -12,7 +12,8 @@ steps on the same 2-rank mesh:
   another order, whose difference from ``replicated`` is the round-off sensitivity δ_order;
 - ``serial``: the replicated run on one rank (its own mesh on COMM_SELF, rank 0): another mesh partition;
 
-each for ``exchange = "semi-implicit"`` and ``"implicit"``.
+each for ``exchange = "semi-implicit"`` and ``"implicit"``. The distributed run checks the balance of its
+slabs every 4 fluid steps (`vansfem.coupling.step.REBALANCE_EVERY`) and rebalances them.
 """
 
 import json
@@ -23,6 +24,7 @@ import dolfinx_solver  # noqa: F401
 import numpy as np
 from mpi4py import MPI
 
+import vansfem.coupling.step as coupling_step
 from dem.contact import ContactModel
 from dem.parallel import DistributedSimulation
 from dem.simulation import Simulation
@@ -39,6 +41,9 @@ D, RHO_P, RHO_F, ETA, G = 1e-4, 2500.0, 1000.0, 1e-3, 9.81
 TAU_P = RHO_P * D**2 / (18 * ETA)          # Stokes relaxation time of a grain, 1.4e-3 s
 U = 2.0 * D / TAU_P                         # the throw: about 2 d of travel before the drag stops it
 STEPS = 12
+# the balance of the slabs is checked every 4 fluid steps instead of 20 (the cloud drifts into one slab,
+# so the rebalancing, with the carried arrays, happens within the 12 steps)
+coupling_step.REBALANCE_EVERY = 4
 
 
 def cloud(nx: int = 12, ny: int = 5, nz: int = 2, phi: float = 0.3):
@@ -87,6 +92,7 @@ def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None
         out["migrated"] = int(sum(s["n_migrated"] for s in st))
         out["visitors"] = comm.allgather(proj.exchange.n_visitors)
         out["owned"] = [s["n_owned"] for s in st]
+        out["rebalances"] = cpl.n_rebalances
     else:
         inv = np.argsort(order)
         out["x"], out["v"] = sim.state.x[inv], sim.state.v[inv]
@@ -113,7 +119,7 @@ def main() -> None:
         shuf = run("shuffled", exchange, comm, perm)
         r = {"distributed": compare(dist, ref), "shuffled": compare(shuf, ref),
              "residual": [ref["residual"], dist["residual"]], "migrated": dist["migrated"],
-             "visitors": dist["visitors"], "owned": dist["owned"],
+             "visitors": dist["visitors"], "owned": dist["owned"], "rebalances": dist["rebalances"],
              "travel_d": float(np.abs(ref["x"][:, 0] - cloud()[0][:, 0]).max() / D)}
         if comm.size > 1 and exchange == "semi-implicit":
             one = run("replicated", exchange, MPI.COMM_SELF) if comm.rank == 0 else None

@@ -49,9 +49,10 @@ def test_mpi_distributed_dem_coupling_agrees_with_replicated(res, exchange):
 
 
 @pytest.mark.parametrize("exchange", EXCHANGES)
-def test_mpi_distributed_dem_coupling_migrates_routes_and_keeps_the_ledger(res, exchange):
+def test_mpi_distributed_dem_coupling_migrates_rebalances_routes_and_keeps_the_ledger(res, exchange):
     r = res[exchange]
     assert r["migrated"] > 0                         # grains crossed the slab bound with their arrays
+    assert r["rebalances"] > 0                       # and new slabs were drawn with them
     assert sum(r["owned"]) == 120 and min(r["owned"]) > 0
     # grains whose kernel reaches both mesh parts are on both: the routing did something
     assert sum(r["visitors"]) > sum(r["owned"])

@@ -95,6 +95,11 @@ from vansfem.vans.solver import VANSSolver
 
 __all__ = ["CouplingStabilityWarning", "CouplingUnstable", "ExchangeLedger", "VANSDEMCoupling"]
 
+REBALANCE_EVERY = 20
+"""Distributed DEM: fluid steps between two checks of the grain balance of the slabs."""
+REBALANCE_IMBALANCE = 1.1
+"""Distributed DEM: new balanced slabs when the most loaded rank owns more than this × N/P grains."""
+
 PHI_PACKING_LIMIT = 0.74
 """Densest packing of equal spheres (Kepler): a projected φ above it means the run has gone wrong."""
 
@@ -227,6 +232,7 @@ class VANSDEMCoupling:
             # reductions; their waits include the other rank's imbalance), from its own timers
             self.timings.update(dict.fromkeys(("dem_rebuild", "dem_ghost_update", "dem_allreduce"), 0.0))
         self.n_steps = 0
+        self.n_rebalances = 0
         g = np.asarray(sim.gravity, dtype=float)
         self._g = g
         self.distributed = isinstance(sim, DistributedSimulation)
@@ -492,6 +498,8 @@ class VANSDEMCoupling:
             sim.step(n_sub)
         except SimulationUnstable as err:
             raise CouplingUnstable(f"DEM sub-cycle at t = {sim.time:.6g} s: {err}") from err
+        if self.distributed and self.n_steps % REBALANCE_EVERY == REBALANCE_EVERY - 1:
+            self._rebalance()
         self.timings["dem"] += time.perf_counter() - t0
         if timers is not None:
             for k in ("rebuild", "ghost_update", "allreduce"):
@@ -630,6 +638,20 @@ class VANSDEMCoupling:
                 "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
                 "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
 
+    def _rebalance(self) -> None:
+        """New balanced slabs when one rank owns more than REBALANCE_IMBALANCE × N/P grains (collective).
+
+        Between the sub-cycle and the projection of the step, so that the arrays carried through the
+        sub-cycle move with the grains (`DistributedSimulation.rebalance`) and the projection that follows
+        sees the new owners: a collapse moves its grains from the column into the runout, off the slabs
+        balanced at the release.
+        """
+        sim = self.sim
+        n_max = self._comm.allreduce(sim.n_owned, op=MPI.MAX)
+        if n_max > REBALANCE_IMBALANCE * sim.n_particles / self._comm.Get_size():
+            sim.rebalance()
+            self.n_rebalances += 1
+
     def distributed_stats(self) -> dict[str, Any] | None:
         """Per rank (collective): owned grains, visitors, migrations, slab and time split; None if replicated.
 
@@ -640,7 +662,7 @@ class VANSDEMCoupling:
             return None
         sim, ex = self.sim, self.projector.exchange
         mine = {**sim.stats(), "n_visitors": 0 if ex is None else ex.n_visitors,
-                "timings_s": dict(self.timings)}
+                "n_rebalances": self.n_rebalances, "timings_s": dict(self.timings)}
         return {"per_rank": self._comm.allgather(mine)}
 
     def _explicit_force(self, fields) -> None:
