@@ -15,7 +15,8 @@ One step is the serial one (dem/integrate.py) cut where data must cross ranks:
    every per-grain array, the wall springs, and the tangential springs of their pairs keyed by global ids),
    a new ghost set, cell sort and neighbour list, springs carried over by global-id key; otherwise a *ghost
    update*: the owners send x, v* and ω* (the predicted velocities the dashpots see) of the ghosts, 9
-   doubles each, to the two neighbours;
+   doubles each, to the two neighbours (posted with the reduction, non-blocking, and dropped when the
+   reduction asks for a rebuild: one wait per step instead of three);
 3. the contact forces of the owned rows (``compute_forces``);
 4. every 64 steps and at the last one, the run-away check and the energy guard on global sums (one
    ``allreduce`` of 4 numbers).
@@ -611,15 +612,21 @@ class DistributedSimulation:
         self._assemble()
         self.n_rebuilds += 1
 
-    def _update_ghosts(self) -> None:
-        """Owners send x (shifted across the period), v*, ω* of every ghost: 9 doubles per ghost."""
+    def _start_ghost_update(self) -> list:
+        """Post the ghost update (non-blocking): x, v*, ω* of every ghost, 9 doubles, to the neighbours.
+
+        x is shifted by ±L_x across a periodic period; the receiver unpacks once the requests complete.
+        """
         comm = self.comm
         pack_ghosts(self._x, self._vpr, self._wpr, self._send_l, self._shift_l, self._buf_l)
         pack_ghosts(self._x, self._vpr, self._wpr, self._send_r, self._shift_r, self._buf_r)
         nr = self._n_from_right
-        comm.Sendrecv(self._buf_l, dest=self._left, recvbuf=self._recv[:nr], source=self._right)
-        comm.Sendrecv(self._buf_r, dest=self._right, recvbuf=self._recv[nr:], source=self._left)
-        unpack_ghosts(self._recv, self._gorder, self._n_own, self._x, self._vpr, self._wpr)
+        # tags 1, 2: the data sent left arrives from the right, and the other way (one rank on a periodic
+        # x is its own neighbour on both sides)
+        return [comm.Irecv(self._recv[:nr], source=self._right, tag=1),
+                comm.Irecv(self._recv[nr:], source=self._left, tag=2),
+                comm.Isend(self._buf_l, dest=self._left, tag=1),
+                comm.Isend(self._buf_r, dest=self._right, tag=2)]
 
     def _check_pair_overlaps(self) -> None:
         ratio, i, j = max_pair_overlap(self._x, self._rad, self._start, self._nbr, self._box_len,
@@ -769,10 +776,15 @@ class DistributedSimulation:
         for s in range(n):
             t0 = clock()
             red_in[0] = maxd
-            comm.Allreduce(red_in, red_out, op=MPI.MAX)
+            # the reduction and the ghost update in flight together (one wait instead of three): the
+            # ghosts are sent speculatively and dropped if the reduction asks for a rebuild
+            req = comm.Iallreduce(red_in, red_out, op=MPI.MAX)
+            ghosts = self._start_ghost_update()
+            req.Wait()
             gmax = red_out[0]
             t1 = clock()
             tm["allreduce"] += t1 - t0
+            MPI.Request.Waitall(ghosts)
             if not gmax < np.inf:
                 self._finish(s)
                 self._fail("non-finite position or velocity")
@@ -781,7 +793,7 @@ class DistributedSimulation:
                 ov = self._ov
                 tm["rebuild"] += clock() - t1
             else:
-                self._update_ghosts()
+                unpack_ghosts(self._recv, self._gorder, self._n_own, self._x, self._vpr, self._wpr)
                 tm["ghost_update"] += clock() - t1
             self._f[self._n_own:] = 0.0
             self._t[self._n_own:] = 0.0
