@@ -81,6 +81,8 @@ CASES: tuple[BadInput, ...] = (
     _t("[fluids] (unknown section)", '[fluids]\nmodel = "A"\n'),
     _t("contact.restitution = 0.1 (issue 10: a settled bed jitters, the guard is quiet)",
        "[contact]\nrestitution = 0.1\n"),
+    _t("fluid.reuse_tolerance = 2", _FLUID + "reuse_tolerance = 2.0\n"),
+    _t('fluid.reuse_tolerance = "none"', _FLUID + 'reuse_tolerance = "none"\n'),
 )
 
 

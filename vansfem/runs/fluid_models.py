@@ -28,16 +28,21 @@ import numpy as np
 from dem.simulation import SimulationUnstable
 from vansfem.runs.figures import Snapshot
 from vansfem.runs.preparation import CollapseSetup
-from vansfem.runs.scene import PHI_DENSE
+from vansfem.runs.scene import PHI_DENSE, REUSE_TOLERANCE
 
 __all__ = ["REUSE_TOLERANCE", "DryModel", "FluidModel", "IBMModel", "VANSModel", "fluid_frames_folder",
            "fluid_model_name",
            "make_fluid_model"]
 
-REUSE_TOLERANCE = 0.01
-"""A grain keeps its projection weights while it stays within 0.01 d of where they were computed
-(`Projector(reuse_tolerance=...)`): most of a collapsing column is static at any time; docs/coupling.md
-gives the measured effect."""
+# REUSE_TOLERANCE (vansfem.runs.scene, 0.01) is the default of fluid.reuse_tolerance: a grain keeps its
+# projection weights while it stays within 0.01 d of where they were computed: most of a collapsing column
+# is static at any time; docs/coupling.md and docs/speed_accuracy.md give the measured effect.
+
+
+def _reuse_tolerance(fluid: Any, d: float) -> float | None:
+    """δ [m] of `Projector(reuse_tolerance=δ)` from fluid.reuse_tolerance [d] ("off": None, no reuse)."""
+    tol = getattr(fluid, "reuse_tolerance", REUSE_TOLERANCE)
+    return None if tol in (None, "off") else float(tol) * d
 
 
 @runtime_checkable
@@ -217,7 +222,7 @@ class VANSModel:
                                    width=f.kernel_width * d if f.kernel == "gaussian" else None,
                                    spanwise_depth=spanwise, space="DG0",
                                    periodic_lengths=None if f.dimension == "2d" else (None, None, si.L_z),
-                                   quadrature_degree=1, reuse_tolerance=REUSE_TOLERANCE * d,
+                                   quadrature_degree=1, reuse_tolerance=_reuse_tolerance(f, d),
                                    phi_max=PHI_DENSE, warn=False)
         self.coupling = VANSDEMCoupling(setup.sim, self.solver, self.projector,
                                         drag, rho_f=si.rho_f,

@@ -92,6 +92,12 @@ the walls, the floor and the surface)."""
 MAX_TANK_LENGTH = 100.0
 """L_x/L_i ≤ 100: a bounded tank (the runout of the seed's collapses is below 3 L_i)."""
 
+REUSE_TOLERANCE = 0.01
+"""The default fluid.reuse_tolerance δ/d (docs/coupling.md measured its effect: ≤ 0.45 d on the front)."""
+REUSE_TOLERANCE_MAX = 1.0
+"""Largest fluid.reuse_tolerance δ/d: beyond one grain diameter a moving grain would be projected where it
+was a grain ago (the front's φ would lag by a grain), and it is 4× the narrowest kernel width (0.25 d)."""
+
 
 @section("geometry")
 class GeometryParameters:
@@ -261,6 +267,10 @@ class FluidParameters:
         exchange: VANS only: the drag exchange of `vansfem.coupling.step` ("semi-implicit", stable for
             Δt_f ≤ 0.25 τ_p; "implicit": no τ_p bound, first order with a bias growing with Δt_f/τ_p,
             docs/coupling.md).
+        reuse_tolerance: VANS only: δ/d of the projection's weight reuse (`Projector(reuse_tolerance=δ)`):
+            a grain keeps its Gaussian weights while it stays within δ of where they were computed,
+            [0, 1] d (0: only grains that did not move; "off", or None from Python: recomputed every
+            step; docs/speed_accuracy.md gives the measured trade).
     """
 
     model: Literal["none", "A", "B", "ibm", "auto"] = "none"
@@ -289,8 +299,14 @@ class FluidParameters:
     penalty_number: Real(ge=0.1, le=1e6, description="IBM: rho dx^2/(eta tau)") | None = None
     scheme: Literal["monolithic", "fractional"] = "fractional"
     exchange: Literal["semi-implicit", "implicit"] = "semi-implicit"
+    reuse_tolerance: Real(ge=0, le=REUSE_TOLERANCE_MAX, unit="d",
+                          description="delta/d of the weight reuse") | Literal["off"] | None = REUSE_TOLERANCE
 
     def __post_init__(self) -> None:
+        if self.reuse_tolerance is None:
+            # None from Python is "off" (a scene file has no null, and to_dict drops None values, so a
+            # written scene would come back with the default 0.01)
+            object.__setattr__(self, "reuse_tolerance", "off")
         if not self.enabled:
             return
         si = self.density is not None or self.viscosity is not None

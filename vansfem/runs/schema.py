@@ -87,15 +87,19 @@ def _interval(metadata: list[Any]) -> str:
     return f"{left}{'-inf' if lo is None else _fmt(lo)}, {'inf' if hi is None else _fmt(hi)}{right}"
 
 
+def _alternatives(annotation: Any) -> tuple[list[Any], bool]:
+    """The non-None members of a union annotation (or the annotation itself), and whether None is one."""
+    if typing.get_origin(annotation) in (typing.Union, types.UnionType):
+        args = typing.get_args(annotation)
+        return [a for a in args if a is not type(None)], type(None) in args
+    return [annotation], False
+
+
 def _kind(annotation: Any) -> tuple[str, bool]:
     """(what the field holds, whether it may be omitted) from its annotation."""
-    optional = False
+    members, optional = _alternatives(annotation)
+    annotation = members[0]
     origin = typing.get_origin(annotation)
-    if origin in (typing.Union, types.UnionType):
-        args = [a for a in typing.get_args(annotation) if a is not type(None)]
-        optional = len(args) < len(typing.get_args(annotation))
-        annotation = args[0]
-        origin = typing.get_origin(annotation)
     if origin is Annotated:
         annotation = typing.get_args(annotation)[0]
         origin = typing.get_origin(annotation)
@@ -115,15 +119,30 @@ def _kind(annotation: Any) -> tuple[str, bool]:
 
 
 def allowed(cls: type, name: str) -> str:
-    """The allowed values of field ``name`` of a section class, in words (type, range, unit)."""
+    """The allowed values of field ``name`` of a section class, in words (type, range, unit).
+
+    A union such as ``Real(ge=0, le=1) | Literal["off"] | None`` reads as its first member with that
+    member's range and unit, then the other choices: "a number in [0, 1] d or 'off' (or omitted)".
+    """
     info = cls.__pydantic_fields__[name]
     what, optional = _kind(info.annotation)
+    members, _ = _alternatives(info.annotation)
+    metadata, extra = list(info.metadata), info.json_schema_extra
+    if typing.get_origin(members[0]) is Annotated:
+        # the bounds and the unit of a union's first member live on that member, not on the field
+        for m in typing.get_args(members[0])[1:]:
+            if isinstance(m, pydantic.fields.FieldInfo):
+                metadata += m.metadata
+                extra = extra or m.json_schema_extra
     if what == "a string" and any(isinstance(m, annotated_types.MinLen) and m.min_length > 0
-                                  for m in info.metadata):
+                                  for m in metadata):
         what = "a non-empty string"
-    rng = _interval(info.metadata)
-    unit = (info.json_schema_extra or {}).get("unit", "") if isinstance(info.json_schema_extra, dict) else ""
+    rng = _interval(metadata)
+    unit = (extra or {}).get("unit", "") if isinstance(extra, dict) else ""
     text = what + (f" in {rng}" if rng else "") + (f" {unit}" if unit else "")
+    for member in members[1:]:
+        if typing.get_origin(member) is Literal:
+            text += "".join(f" or {c!r}" for c in typing.get_args(member))
     return text + (" (or omitted)" if optional else "")
 
 
@@ -171,8 +190,11 @@ def _scene_error(cls: type, prefix: str, err: ValidationError) -> SceneError:
             return cause
     first = _message(cls, prefix, errors[0])
     if len(errors) > 1:
-        others = sorted({_message(cls, prefix, e).split(" ", 1)[0] for e in errors[1:]})
-        first += f" (also invalid: {', '.join(others)})"
+        # a union reports one error per member for the same field: name only the other fields
+        others = sorted({_message(cls, prefix, e).split(" ", 1)[0] for e in errors[1:]}
+                        - {first.split(" ", 1)[0]})
+        if others:
+            first += f" (also invalid: {', '.join(others)})"
     return SceneError(first)
 
 
