@@ -160,7 +160,7 @@ class Advice:
             lines.append(f"fluid.model = 'auto' (St = {a['stokes']:.4g}, r = {a['density_ratio']:.4g}, "
                          f"regime: {a['regime']}) chose:")
             lines.extend(f"  {k} = {c['value']!r}: {c['reason']}" for k, c in a["choices"].items())
-        lines.append("(the measured full-against-reduced backing, one scene per regime: "
+        lines.append("(the measured full-against-reduced backing, one scene per regime, is in "
                      "docs/speed_accuracy.md §4)")
         return "\n".join(lines)
 
