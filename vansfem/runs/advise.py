@@ -50,6 +50,7 @@ reported as near it.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -301,6 +302,13 @@ def _terms(scene: Any, model: str, st: float, r: float, regime: str, re_col: flo
         + ("the front vortex may break its spanwise invariance; check with 3D" if three_d else
            "the flow is spanwise invariant on average; the spanwise-averaged 2D model (the seed's) "
            "suffices")))
+    if drop_fluid:
+        # a term of a fluid that can go can go with it. Measured (docs/speed_accuracy.md §4, St = 50, r = 25):
+        # the dry run and the runs without inertia, without the Re_p correction or at order 0 are all
+        # within the noise floor of the full model, although Re_H and Re_col alone said "keep"
+        out[1:] = [dataclasses.replace(
+            t, matters=False, reason=f"with the fluid (which can go, above); if a fluid is kept: {t.reason}")
+            for t in out[1:]]
     return out
 
 
