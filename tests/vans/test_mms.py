@@ -34,9 +34,11 @@ def test_mms_2d(model, tmp_path):
 @pytest.mark.parametrize(("model", "convection"), [("A", "newton"), ("B", "none")])
 def test_mms_3d(model, convection, tmp_path):
     # (model B's convective term is the same code as model A's: Stokes–VANS keeps the default run short)
+    # n = 3, 4, 5 (the finer levels 4–10 are test_mms_3d_fine's): model A, Newton measured L2_u 3.02,
+    # H1_u 1.91, L2_p 3.41 here against 3.03, 1.92, 3.46 on n = 3, 5, 7, at 0.44 of the cost (Σ n³).
     table = convergence_study(
         lambda n: run_mms(n, dim=3, model=model, convection=convection, quadrature_degree=6),
-        [3, 5, 7], f"mms_3d_{model}", tmp_path, ["L2_u", "H1_u", "L2_p"])
+        [3, 4, 5], f"mms_3d_{model}", tmp_path, ["L2_u", "H1_u", "L2_p"])
     _check_space_rates(table)
 
 
@@ -51,9 +53,10 @@ def test_mms_2d_picard_and_stokes_vans(tmp_path):
 
 def test_bdf2_temporal_order(tmp_path):
     # Time-dependent ε (a(t) ∇·G) and u; semi-implicit (extrapolated) convection; error at t = 0.5.
-    # n = 24 keeps the spatial error (≈ 3e-5 in L2(u)) well below the temporal one.
+    # n = 16 keeps the spatial error (≈ 1e-4 in L2(u), 3e-5 at n = 24) well below the temporal one
+    # (1.1e-3 at Δt = 1/40): measured rates L2_u 1.913, L2_p 1.857 at n = 16 against 1.915, 1.860 at n = 24.
     table = convergence_study(
-        lambda dt: run_mms(24, dim=2, model="A", convection="extrapolated", transient=True, dt=dt,
+        lambda dt: run_mms(16, dim=2, model="A", convection="extrapolated", transient=True, dt=dt,
                            t_end=0.5) | {"dt": dt},
         [1 / 10, 1 / 20, 1 / 40], "bdf2_time", tmp_path, ["L2_u", "L2_p"], x_key="dt")
     assert table.rates["L2_u"] >= 1.8, table.to_markdown()

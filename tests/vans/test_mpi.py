@@ -11,7 +11,9 @@ SCRIPT = Path(__file__).with_name("mpi_cases.py")
 
 
 def test_two_ranks_equal_one(run_mpi):
-    one = json.loads(run_mpi(SCRIPT, n=1).stdout.strip().splitlines()[-1])
+    from mpi_cases import cases
+
+    one = cases()  # 1 rank in this process (one mpiexec start fewer)
     two = json.loads(run_mpi(SCRIPT, n=2).stdout.strip().splitlines()[-1])
     for case in ("mms2A", "mms3B"):
         assert one[case]["dofs"] == two[case]["dofs"]

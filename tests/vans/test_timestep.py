@@ -129,9 +129,12 @@ def mms_cfl_run(cfl, n=24, t_end=0.5):
 def test_bdf2_order_with_cfl_steps():
     # The CFL steps vary with the manufactured speed (b(t) = 1 + ½ sin(2πt + 0.3)) and end exactly on
     # t_end; halving the target halves every step, and BDF2 with the variable-step coefficients keeps
-    # order 2 (required ≥ 1.8, as the fixed-step test in test_mms.py; measured 1.96, errors 6.1e-3,
-    # 1.7e-3, 4.0e-4). CFL up to 6.4: the semi-implicit scheme needs no CFL bound for stability.
-    runs = [mms_cfl_run(c) for c in (6.4, 3.2, 1.6)]          # mean Δt = 0.05, 0.025, 0.0125
+    # order 2 (required ≥ 1.8, as the fixed-step test in test_mms.py). n = 16 (spatial error ≈ 1e-4, below
+    # the temporal one) with the CFL targets of n = 24 scaled by 16/24, so the same steps: measured 1.95,
+    # errors 6.1e-3, 1.75e-3, 4.1e-4 (n = 24: 1.96; 6.1e-3, 1.75e-3, 4.0e-4), at 0.57 of the CPU time.
+    # CFL up to 4.3: the semi-implicit scheme needs no CFL bound for stability.
+    # mean Δt = 0.05, 0.025, 0.0125
+    runs = [mms_cfl_run(c, n=16) for c in (6.4 * 2 / 3, 3.2 * 2 / 3, 1.6 * 2 / 3)]
     for _, _, t in runs:
         assert t == pytest.approx(0.5, abs=1e-12)
     ratios = [dts[1:] / dts[:-1] for _, dts, _ in runs]
