@@ -79,3 +79,53 @@ def test_reuse_iterative_as_accurate_as_fresh():
     scale = _max(um)
     err0, err1 = _max(u0 - um) / scale, _max(u1 - um) / scale
     assert err0 < 1e-5 and err1 < 1e-5, (err0, err1)
+
+
+def _column_solver(reuse=True):
+    tm = box_mesh(MPI.COMM_WORLD, [12, 12])
+    s = VANSSolver(tm, [FreeSlip("left"), FreeSlip("right"), NoSlip("bottom"), Pressure("top", 0.0)],
+                   rho=1000.0, eta=1e-3, gravity=(0.0, -9.81), solver="mumps", particle_element=("DG", 0),
+                   reuse_preconditioner=reuse)
+    s.initialise(eps=lambda x: 1 - phi(x, 0.0))
+    return s
+
+
+def _advance(s, k0, k1):
+    for k in range(k0, k1):
+        t = (k + 1) * 1e-3
+        s.set_particle_fields(eps=lambda x, t=t: 1 - phi(x, t),
+                              beta=lambda x, t=t: drag_lacaze(phi(x, t), 1e-3, 1e-3, 2.0),
+                              vp=lambda x, t=t: np.vstack([0 * x[0], -0.01 * phi(x, t) / 0.58]))
+        s.step(1e-3)
+
+
+def test_reuse_lagged_lu_resumes_bit_for_bit():
+    # A checkpoint in the middle of a lag (the factors of an earlier step in use) stores the matrix they
+    # were computed from; the resumed solver factorises it, so it goes on exactly as the uninterrupted run,
+    # which the checkpoint does not disturb (equal to the last bit: the collapse runs' resume contract,
+    # tests/runs/test_checkpoint.py).
+    ref = _column_solver()
+    _advance(ref, 0, N_STEPS)
+    first = _column_solver()
+    _advance(first, 0, 4)
+    setups = first.n_preconditioner_setups
+    state = first.state_dict()
+    assert "lagged_matrix_values" in state and setups < 4       # mid-lag: the factors of an earlier step
+    _advance(first, 4, N_STEPS)                                  # the checkpointing run goes on
+    resumed = _column_solver()
+    resumed.load_state_dict(state)
+    _advance(resumed, 4, N_STEPS)
+    for s in (first, resumed):
+        assert np.array_equal(s.u.x.array, ref.u.x.array) and np.array_equal(s.p.x.array, ref.p.x.array)
+        assert s.n_preconditioner_setups == ref.n_preconditioner_setups
+    assert ref.n_preconditioner_setups < N_STEPS // 2
+    # another solver's matrix is refused by name
+    other = VANSSolver(box_mesh(MPI.COMM_WORLD, [8, 8]), [NoSlip("bottom"), Pressure("top", 0.0)],
+                       rho=1000.0, eta=1e-3, solver="mumps", particle_element=("DG", 0),
+                       reuse_preconditioner=True)
+    bad = {**other.state_dict(), "lagged_matrix_values": state["lagged_matrix_values"], "pc_refresh": 0}
+    other.load_state_dict(bad)
+    with pytest.raises(ValueError, match="lagged matrix"):
+        other.step(1e-3)
+    for s in (ref, first, resumed, other):
+        s.destroy()

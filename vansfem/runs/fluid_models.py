@@ -201,11 +201,13 @@ class VANSModel:
             spanwise = None
         drag, viscosity = closure_laws(f)
         # MUMPS with 100 % extra workspace: badly scaled saddle points (a vanishing fluid) need pivoting
-        options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
+        options = {**petsc_options.mumps(ordering="amf" if f.dimension == "2d" else "auto"),
+                   "mat_mumps_icntl_14": 100}  # AMF: a third fewer flops on the 2D boxes (docs/vans.md)
         # a fresh LU factorisation every step: keeping the factors (reuse_preconditioner, measured 21 %
-        # cheaper, docs/vans.md) is not the default because a factorisation cannot be checkpointed, so a
-        # run stopped by a signal and resumed would refactorise where the uninterrupted run did not and
-        # end equal only to the GMRES tolerance (runout 2.5e-12 relative), not bit for bit
+        # cheaper, docs/vans.md) ended a run stopped by a signal and resumed equal to the uninterrupted one
+        # only to the GMRES tolerance (runout 2.5e-12 relative). The solver now checkpoints the lagged
+        # matrix (bit for bit on one rank, tests/vans/test_reuse.py); it stays off here until the slow
+        # signal test of tests/runs/test_checkpoint.py has passed with it
         self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
                                  model=f.model, convection="extrapolated" if f.inertia else "none",
                                  viscosity=viscosity, particle_element=("DG", 0), solver=options,

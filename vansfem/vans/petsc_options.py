@@ -12,18 +12,32 @@ from __future__ import annotations
 
 from typing import Any
 
-__all__ = ["mumps", "superlu_dist", "fieldsplit_schur", "named", "SOLVER_NAMES", "with_monitors"]
+__all__ = ["mumps", "MUMPS_ORDERINGS", "superlu_dist", "fieldsplit_schur", "named", "SOLVER_NAMES",
+           "with_monitors"]
 
 SOLVER_NAMES = ("mumps", "superlu_dist", "iterative", "iterative-lsc", "iterative-mass")
 
 
-def mumps() -> dict[str, Any]:
+# MUMPS's fill-reducing orderings, ICNTL(7)
+MUMPS_ORDERINGS = {"auto": 7, "amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6}
+
+
+def mumps(ordering: str = "auto") -> dict[str, Any]:
     """Direct solve with MUMPS LU (the default for small and 2D problems).
 
     ICNTL(24) = 1 detects null pivots, so a closed domain (pressure defined up to a constant, null
     space attached by the solver) factorises.
+
+    Args:
+        ordering: ICNTL(7), a key of ``MUMPS_ORDERINGS``. "auto" lets MUMPS choose (METIS here).
+            "amf" (approximate minimum fill) factorises the elongated 2D collapse meshes with a third
+            fewer flops (demo mesh, 5,924 dofs: 4.4e7 against 6.6e7; 23 k dofs: 3.8e8 against 5.3e8)
+            but square boxes and 3D meshes with more (box n = 64: 2.9e9 against 1.7e9; 3D n = 8: 2×):
+            docs/vans.md, "Cost per fluid step".
     """
-    return {
+    if ordering not in MUMPS_ORDERINGS:
+        raise ValueError(f"ordering must be one of {sorted(MUMPS_ORDERINGS)}, got {ordering!r}")
+    opts: dict[str, Any] = {
         "ksp_type": "preonly",
         "pc_type": "lu",
         "pc_factor_mat_solver_type": "mumps",
@@ -31,6 +45,9 @@ def mumps() -> dict[str, Any]:
         "mat_mumps_icntl_25": 0,
         "ksp_error_if_not_converged": True,
     }
+    if ordering != "auto":
+        opts["mat_mumps_icntl_7"] = MUMPS_ORDERINGS[ordering]
+    return opts
 
 
 def superlu_dist() -> dict[str, Any]:

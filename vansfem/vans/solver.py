@@ -134,7 +134,8 @@ class VANSSolver:
             and the Schur matrices) from one solve to the next and rebuild it only when the Krylov
             iterations grow (docs/vans.md, "Cost per step"). A direct solver (``ksp_type preonly`` with
             ``pc_type lu``) then becomes GMRES preconditioned by the last factorisation, stopped at a
-            relative residual ``reuse_rtol``.
+            relative residual ``reuse_rtol``; the matrix the factorisation was computed from is kept
+            (and checkpointed by :meth:`state_dict`, so a resumed run goes on bit for bit).
         reuse_rtol: relative tolerance ‖r‖ ≤ rtol ‖r₀‖ of the GMRES on a lagged factorisation (r₀ the
             residual of the previous state: the tolerance is relative to the step's change).
         reuse_max_iterations: rebuild the preconditioner after a solve that took more iterations
@@ -547,6 +548,13 @@ class VANSSolver:
                         and self.petsc_options.get("pc_type") in ("lu", "cholesky"))
         if self.reuse_preconditioner:
             if self._direct:  # GMRES on the lagged factorisation (right-preconditioned: true residual)
+                # Bit-reproducible GMRES (a resumed run equals the uninterrupted one): PETSc's VecMDot and
+                # VecMAXPY through BLAS gemv, its default, sum in an order that depends on the vectors'
+                # addresses (measured: two identical runs in one process differed by 1e-14); its plain
+                # loops do not. A process-wide PETSc option, set unless the user set it.
+                for key in ("vec_mdot_use_gemv", "vec_maxpy_use_gemv"):
+                    if not opts.hasName(key):
+                        opts[key] = 0
                 max_it = self.reuse_max_iterations or 6
                 ksp.setType("gmres")
                 ksp.setGMRESRestart(4 * max_it)
@@ -556,6 +564,11 @@ class VANSSolver:
             ksp.setErrorIfNotConverged(False)
         self._pc_fresh_its: int | None = None
         self._pc_refresh = True
+        # reuse with a direct solver: the matrix P the lagged factorisation was computed from (the KSP's
+        # preconditioning matrix; the operator A is assembled every step). A checkpoint stores P's
+        # values, so a resumed run factorises the same matrix and goes on bit for bit (state_dict).
+        self._lagged: Any = None
+        self._lagged_pending: np.ndarray | None = None
         self._r_vec = self.b.duplicate()
         self.schur = None
         self._algebraic_laplacian = False
@@ -855,14 +868,20 @@ class VANSSolver:
             self._ksp_solve()
             return max(1, ksp.getIterationNumber()), float(ksp.getResidualNorm())
         refresh = self._pc_refresh
+        restored = False
+        if self._direct and self._lagged_pending is not None and not refresh:
+            self._restore_lagged_matrix()        # a resumed run: factorise the checkpointed P
+            restored = True
         if refresh:
             self._assemble_schur()
+            self._refresh_lagged_matrix()
             self.n_preconditioner_setups += 1
-        ksp.getPC().setReusePreconditioner(not refresh)
+        ksp.getPC().setReusePreconditioner(not (refresh or restored))
         self._ksp_solve()
         its = ksp.getIterationNumber()
         if ksp.getConvergedReason() < 0 and not refresh:
             self._assemble_schur()               # the lagged preconditioner failed: rebuild, solve again
+            self._refresh_lagged_matrix()
             self.n_preconditioner_setups += 1
             ksp.getPC().setReusePreconditioner(False)
             self._ksp_solve()
@@ -883,6 +902,36 @@ class VANSSolver:
             limit = self.reuse_max_iterations or max(int(1.5 * best), best + 3)
         self._pc_refresh = last > limit
         return max(1, its), float(ksp.getResidualNorm())
+
+    def _ksp_operator(self) -> Any:
+        return self.A if self._periodic is None else self.A_r
+
+    def _refresh_lagged_matrix(self) -> None:
+        """P ← the current operator (direct solver with reuse): the next solve factorises it."""
+        if not self._direct:
+            return
+        op = self._ksp_operator()
+        if self._lagged is None:
+            self._lagged = op.duplicate(copy=True)
+            ns = op.getNullSpace()
+            if ns is not None:
+                self._lagged.setNullSpace(ns)
+            self.ksp.setOperators(op, self._lagged)
+        else:
+            op.copy(self._lagged, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        self._lagged_pending = None
+
+    def _restore_lagged_matrix(self) -> None:
+        """P ← the checkpointed values (same mesh, partition and sparsity as the run that stored them)."""
+        values = self._lagged_pending
+        self._refresh_lagged_matrix()            # the structure (and the KSP's preconditioning matrix)
+        ai, aj, av = self._lagged.getValuesCSR()
+        if values.shape != av.shape:
+            raise ValueError(f"VANS solver: the checkpointed lagged matrix has {values.size} local values, "
+                             f"this solver's has {av.size} (another mesh, partition or solver)")
+        self._lagged.zeroEntries()
+        self._lagged.setValuesCSR(ai, aj, values)
+        self._lagged.assemble()
 
     def _continuity_residual_l1(self) -> float:
         """‖r_p‖₁ of the true residual r = b − A δ of the last solve, over the continuity rows.
@@ -1027,6 +1076,8 @@ class VANSSolver:
         preconditioners.unregister(self.prefix)
         for obj in (self.ksp, self.A, self.b, self.x, self.dx_vec, self._r_vec):
             obj.destroy()
+        if self._lagged is not None:
+            self._lagged.destroy()
         if self._periodic is not None:
             for obj in (self.A_r, self.b_r, self.dx_r):
                 if obj is not None:
@@ -1050,13 +1101,18 @@ class VANSSolver:
         its history εⁿ, εⁿ⁻¹, β, ⟨v⟩_p and f; the time t, the step count, the previous step size Δtⁿ⁻¹
         (the variable-step BDF2 coefficients depend on it; NaN before the first step) and the
         preconditioner-reuse counters. Restored by :meth:`load_state_dict` on the same mesh and
-        partition, the next steps are bit-identical. A lagged factorisation (``reuse_preconditioner``)
-        cannot be stored: the resumed solver factorises afresh at its first solve, and so does this one
-        after the call (its next solve rebuilds the preconditioner), so both continue identically; a run
-        that writes checkpoints therefore differs from one that does not by the GMRES tolerance
-        ``reuse_rtol`` of the solves after each checkpoint.
+        partition, the next steps are bit-identical. With ``reuse_preconditioner`` and a direct solver
+        the values of the matrix the lagged factorisation was computed from are stored too
+        (``lagged_matrix_values``, this rank's CSR values): the resumed solver factorises that matrix at
+        its first solve, so it continues bit for bit as the uninterrupted run, which the call does not
+        disturb. An iterative solver's kept set-up is not stored: the resumed solver builds it afresh at
+        its first solve, and so does this one after the call, so both continue identically (a run that
+        writes checkpoints then differs from one that does not by the Krylov tolerance of the solves
+        after each checkpoint).
         """
-        if self.reuse_preconditioner:
+        lagged = self.reuse_preconditioner and self._direct and (self._lagged is not None
+                                                                  or self._lagged_pending is not None)
+        if self.reuse_preconditioner and not lagged:
             self._pc_refresh = True
         out: dict[str, Any] = {f"field.{name}": getattr(self, name).x.array.copy()
                                for name in self._STATE_FIELDS}
@@ -1064,7 +1120,12 @@ class VANSSolver:
                    dt_prev=float("nan") if self._dt_prev is None else float(self._dt_prev),
                    history_ready=int(self._history_ready),
                    n_preconditioner_setups=int(self.n_preconditioner_setups),
-                   pc_fresh_its=-1 if self._pc_fresh_its is None else int(self._pc_fresh_its))
+                   pc_fresh_its=-1 if self._pc_fresh_its is None else int(self._pc_fresh_its),
+                   pc_refresh=int(self._pc_refresh))
+        if lagged:
+            pending = self._lagged_pending
+            out["lagged_matrix_values"] = (pending if pending is not None
+                                           else self._lagged.getValuesCSR()[2]).copy()
         return out
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
@@ -1085,8 +1146,13 @@ class VANSSolver:
         self.n_preconditioner_setups = int(d["n_preconditioner_setups"])
         its = int(d["pc_fresh_its"])
         self._pc_fresh_its = None if its < 0 else its
-        # a lagged factorisation is not stored: the first solve after the restore builds a fresh one
-        self._pc_refresh = True
+        if "lagged_matrix_values" in d and self.reuse_preconditioner and self._direct:
+            # the matrix of the lagged factorisation: the first solve factorises it (_restore_lagged_matrix)
+            self._lagged_pending = np.asarray(d["lagged_matrix_values"], dtype=PETSc.ScalarType).copy()
+            self._pc_refresh = bool(d["pc_refresh"])
+        else:  # no lagged factorisation stored: the first solve after the restore builds a fresh one
+            self._lagged_pending = None
+            self._pc_refresh = True
 
 
 def _takes_time(fn: Callable[..., Any]) -> bool:
