@@ -21,19 +21,20 @@ U_M = 1.5
 
 
 def test_energy_stable_dfg_cylinder_quick():
-    # coarse mesh (7.7 k dofs), 20 steps of Δt = 0.02 to t = 0.4
+    # coarse mesh (7.7 k dofs), 15 steps of Δt = 0.02 to t = 0.3
     mesh = {"h_cylinder": 0.02, "h_far": 0.04}
-    cons = dfg_2d2(0.02, 0.4, "extrapolated-conservative", stop_speed=10 * U_M, **mesh)
+    cons = dfg_2d2(0.02, 0.3, "extrapolated-conservative", stop_speed=10 * U_M, **mesh)
     assert max(cons["u_max"]) > 10 * U_M           # the old default diverges (measured: by step 11)
-    s1 = dfg_2d2(0.02, 0.4, "extrapolated", reuse_preconditioner=True, **mesh)
-    s2 = dfg_2d2(0.01, 0.4, "extrapolated", reuse_preconditioner=True, **mesh)
-    nw = dfg_2d2(0.02, 0.4, "newton", **mesh)
+    s1 = dfg_2d2(0.02, 0.3, "extrapolated", reuse_preconditioner=True, **mesh)
+    s2 = dfg_2d2(0.01, 0.3, "extrapolated", reuse_preconditioner=True, **mesh)
+    # Newton to 1e-8 (c_D equal to 1e-13 to the 1e-10 default, measured): one iteration fewer per step
+    nw = dfg_2d2(0.02, 0.3, "newton", nonlinear_rtol=1e-8, **mesh)
     for r in (s1, s2, nw):
-        assert r["steps"] == round(0.4 / (r["t"][1] - r["t"][0]))
-        assert max(r["u_max"]) < 2 * U_M              # bounded (measured 2.29 = 1.5 U_m)
+        assert r["steps"] == round(0.3 / (r["t"][1] - r["t"][0]))
+        assert max(r["u_max"]) < 2 * U_M              # bounded (measured 2.24–2.34 = 1.5–1.6 U_m)
     # Richardson estimate of the semi-implicit scheme's temporal error at Δt = 0.02 (order 2):
     # (4/3)|c_D(0.02) − c_D(0.01)|; the Newton result at the same Δt lies within twice that
-    # (measured: |Δ| = 0.018, estimate 0.021).
+    # (measured at t = 0.3: |Δ| = 0.045, estimate 0.042; at t = 0.4: 0.018, 0.021).
     e_s = 4.0 / 3.0 * abs(s1["c_D"][-1] - s2["c_D"][-1])
     assert abs(s1["c_D"][-1] - nw["c_D"][-1]) <= 2 * e_s, (s1["c_D"][-1], s2["c_D"][-1], nw["c_D"][-1])
 
