@@ -20,14 +20,19 @@ machine's load hits all alike): ``baseline`` = the scheme and set-up before the 
 convection and the reuse (conservative "extrapolated-conservative" convection, one quadrature degree
 2k + 1 for every term, a fresh factorisation / preconditioner each step); ``fresh`` = the current
 forms (skew-symmetric convection, per-term quadrature degrees) with a fresh preconditioner each step;
-``reuse`` = the current forms with ``reuse_preconditioner=True``. Cases: the demo's 2D mesh
+``fresh_amf`` = ``fresh`` with MUMPS's AMF ordering (the 2D collapse runs' set-up);
+``reuse`` = the current forms with ``reuse_preconditioner=True`` and AMF. Cases: the demo's 2D mesh
 (demos/immersed_collapse.py: 0.0072 × 0.00192 m, Δx = d = 150 µm, 5,924 dofs, DG0 fields, MUMPS,
 model A, Δt_f = 2.21e-4 s, water-like fluid) with a slumping column (φ = 0.58, smooth edge of width d,
 front speed 5 mm/s, settling grains, β from (3.1) ξ = 1), and the 3D closed box above with the
 iterative solver at n = 8, 11, 16 (15 k, 38 k, 113 k dofs). Keys: ``demo_mesh_ms_per_step`` (mean
 CPU ms per step, refactorisations included), ``dofs_per_s_3d_iterative`` (dofs / mean CPU s per step
 at 113 k dofs), ``iterations_3d`` (Krylov iterations per refinement), ``iterations_3d_open_top`` (the
-same column under an open top, p = 0 on y = 1 and free-slip sides, per refinement), ``load_average``.
+same column under an open top, p = 0 on y = 1 and free-slip sides, per refinement),
+``demo_mesh_ms_per_step_collapse_default`` (``fresh_amf``'s mean), ``demo_mesh_breakdown`` (each part
+of the demo step timed alone: :func:`demo_breakdown`), ``load_average``.
+
+    python benchmarks/vans_solver.py --lu-survey              # MUMPS orderings, PETSc LU, SuperLU_dist
 CPU time of this process is used because the 2-core development machine is shared: wall time mostly
 measures the wait for a core (both are reported).
 """
@@ -35,6 +40,7 @@ measures the wait for a core (both are reported).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import subprocess
@@ -112,9 +118,12 @@ def run_case(dim: int, n: int, solver_name: str, steps: int, dt: float) -> dict:
 # --json: the fluid-step cost report
 # ---------------------------------------------------------------------------------------------------
 CONFIGS = {
-    "baseline": {"convection": "extrapolated-conservative", "fixed_degree": True, "reuse": False},
-    "fresh": {"convection": "extrapolated", "fixed_degree": False, "reuse": False},
-    "reuse": {"convection": "extrapolated", "fixed_degree": False, "reuse": True},
+    "baseline": {"convection": "extrapolated-conservative", "fixed_degree": True, "reuse": False,
+                 "ordering": "auto"},
+    "fresh": {"convection": "extrapolated", "fixed_degree": False, "reuse": False, "ordering": "auto"},
+    # the collapse runner's 2D default since issue 14 §3 (vansfem.runs.fluid_models.VANSModel)
+    "fresh_amf": {"convection": "extrapolated", "fixed_degree": False, "reuse": False, "ordering": "amf"},
+    "reuse": {"convection": "extrapolated", "fixed_degree": False, "reuse": True, "ordering": "amf"},
 }
 
 
@@ -129,11 +138,11 @@ def _demo_solvers(configs: list[str]):
     from vansfem.vans.solver import VANSSolver
 
     tm = collapse_box_2d(MPI.COMM_WORLD, 0.0072, 0.00192, 1.5e-4)
-    # the collapse runner's options: MUMPS with 100 % extra workspace
-    options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
     out = {}
     for name in configs:
         c = CONFIGS[name]
+        # the collapse runner's options: MUMPS with 100 % extra workspace (and its ordering)
+        options = {**petsc_options.mumps(ordering=c["ordering"]), "mat_mumps_icntl_14": 100}
         out[name] = VANSSolver(
             tm, [NoSlip("left"), NoSlip("right"), NoSlip("bottom"), Pressure("top", 0.0)],
             rho=976.5625, eta=8.8226e-4, gravity=(0.0, -9.81), model="A", convection=c["convection"],
@@ -200,6 +209,213 @@ def run_demo(steps: int, configs: list[str]) -> dict:
             "max_u_difference_to_first_config": float(np.max(np.abs(s.u.x.array - ref))),
         }
         s.destroy()
+    return out
+
+
+_SURVEY = itertools.count()
+
+
+def demo_breakdown(repeats: int = 30) -> dict:
+    """Where the demo mesh's step goes: each part timed alone (median CPU ms over ``repeats`` calls).
+
+    One solver of the collapse runner's set-up before issue 14 §3's ordering change (``fresh``), after
+    5 steps of the slumping column of :func:`run_demo`: the residual vector and the matrix assembly
+    (the blocked PETSc matrix, and the velocity block's kernel alone into a dolfinx CSR matrix, which
+    shows what the PETSc insertion adds), with the FFCx default C flags and with ``-O3 -march=native``;
+    MUMPS's numerical factorisation + one solve and a triangular solve alone, and the factorisation
+    flops (RINFOG(3)) and factor entries (INFOG(20)) per fill-reducing ordering on the same matrix.
+    """
+    import numpy as np
+    import ufl
+    from dolfinx import fem
+    from dolfinx.fem import petsc as fpetsc
+    from petsc4py import PETSc
+
+    from vansfem.vans import petsc_options
+    from vansfem.vans.closures import drag_lacaze
+
+    s = _demo_solvers(["fresh"])["fresh"]
+    d, dt, eta = 1.5e-4, 2.212e-4, 8.8226e-4
+    mid = s.E.tabulate_dof_coordinates().T
+    ph = 0.58 * 0.25 * (1 + np.tanh((16 * d - mid[0]) / d)) * (1 + np.tanh((8 * d - mid[1]) / d))
+    s.eps.x.array[:] = 1 - ph
+    s.beta.x.array[:] = drag_lacaze(np.clip(ph, 1e-9, None), eta, d, xi=1.0)
+    s.fields_updated(eps=True, beta=True, vp=False, force=False)
+    s.initialise(eps=s.eps)
+    for _ in range(5):
+        s.step(dt)
+
+    def cpu_ms(f):
+        f()
+        ts = []
+        for _ in range(repeats):
+            t0 = time.process_time()
+            f()
+            ts.append(time.process_time() - t0)
+        return 1e3 * float(np.median(ts))
+
+    A = s.A
+
+    def matrix(form):
+        return lambda: (A.zeroEntries(), fpetsc.assemble_matrix(A, form, bcs=s.bcs), A.assemble())
+
+    W = ufl.MixedFunctionSpace(s.V, s.Q)
+    du, dp = ufl.TrialFunctions(W)
+    J = ufl.derivative(s._F_ufl, s.u, du) + ufl.derivative(s._F_ufl, s.p, dp)
+    native = {"cffi_extra_compile_args": ["-O3", "-g0", "-march=native"]}
+    J_native = fem.form(ufl.extract_blocks(J), jit_options=native)
+    csr = fem.create_matrix(s.J_form[0][0])
+
+    def kernel_uu():
+        csr.data[:] = 0.0
+        fem.assemble_matrix(csr, s.J_form[0][0])
+
+    blocks = [(f, fpetsc.create_matrix(f)) for row in s.J_form for f in row if f is not None]
+
+    def separately(which):
+        for f, M in which:
+            M.zeroEntries()
+            fpetsc.assemble_matrix(M, f)
+            M.assemble()
+
+    out = {"dofs": s.num_dofs, "cells": s.mesh.topology.index_map(2).size_local,
+           "residual_vector_ms": cpu_ms(lambda: fpetsc.assemble_vector(s.b, s.F_form)),
+           "matrix_ms": cpu_ms(matrix(s.J_form)),
+           "blocks_into_separate_petsc_matrices_ms": cpu_ms(lambda: separately(blocks)),
+           "velocity_block_into_its_petsc_matrix_ms": cpu_ms(lambda: separately(blocks[:1])),
+           "matrix_ms_O3_march_native": cpu_ms(matrix(J_native)),
+           "velocity_block_kernel_into_csr_ms": cpu_ms(kernel_uu)}
+    s._assemble_operators()
+    b, x = s.b, s.dx_vec.duplicate()
+    orderings = {}
+    for name in ("auto", "amf", "amd", "pord"):
+        ksp = PETSc.KSP().create(s.comm)
+        pre = f"breakdown_{name}_"
+        opts = PETSc.Options()
+        for k, v in {**petsc_options.mumps(ordering=name), "mat_mumps_icntl_14": 100}.items():
+            opts[pre + k] = "" if v is None else v
+        ksp.setOptionsPrefix(pre)
+        ksp.setOperators(A)
+        ksp.setFromOptions()
+        ksp.solve(b, x)
+        row = A.getOwnershipRange()[0]
+
+        def factor_and_solve(ksp=ksp, row=row):
+            A.setValue(row, row, 0.0, addv=True)   # the same values, a new matrix state:
+            A.assemble()                           # the next solve refactorises
+            ksp.solve(b, x)
+
+        F = ksp.getPC().getFactorMatrix()
+        orderings[name] = {"factorise_and_solve_ms": cpu_ms(factor_and_solve),
+                           "triangular_solve_ms": cpu_ms(lambda ksp=ksp: ksp.solve(b, x)),
+                           "factorisation_flops": float(F.getMumpsRinfog(3)),
+                           "factor_entries": int(F.getMumpsInfog(20))}
+        ksp.destroy()
+        for k in list(opts.getAll()):
+            if k.startswith(pre):
+                opts.delValue(k)
+    out["mumps"] = orderings
+    for _, M in blocks:
+        M.destroy()
+    s.destroy()
+    return out
+
+
+def _fresh_operator(tm, walls):
+    """A VANSSolver on ``tm`` (no slip on ``walls``, ε = 0.8, β = 10) with its operator assembled."""
+    from vansfem.vans.boundary import NoSlip
+    from vansfem.vans.solver import VANSSolver
+
+    s = VANSSolver(tm, [NoSlip(k) for k in walls], rho=1000.0, eta=1e-3)
+    s.set_particle_fields(eps=0.8, beta=10.0)
+    s._set_time_coefficients(1e-3)
+    s._assemble_residual()
+    s._assemble_operators()
+    return s
+
+
+def _factorise(A, b, options: dict, repeats: int = 3) -> dict:
+    """Factorise A with ``options`` (a direct solver) ``repeats`` times: min CPU ms, MUMPS's counts."""
+    from petsc4py import PETSc
+
+    ksp = PETSc.KSP().create(A.getComm())
+    pre = f"survey{next(_SURVEY)}_"
+    opts = PETSc.Options()
+    for k, v in options.items():
+        opts[pre + k] = "" if v is None else v
+    ksp.setOptionsPrefix(pre)
+    ksp.setOperators(A)
+    ksp.setFromOptions()
+    x = b.duplicate()
+    row = A.getOwnershipRange()[0]
+    ts = []
+    try:
+        for _ in range(repeats + 1):
+            A.setValue(row, row, 0.0, addv=True)    # the same values, a new state: a refactorisation
+            A.assemble()
+            t0 = time.process_time()
+            ksp.solve(b, x)
+            ts.append(time.process_time() - t0)
+        out = {"factorise_and_solve_ms": 1e3 * min(ts[1:])}
+        if options.get("pc_factor_mat_solver_type") == "mumps":
+            F = ksp.getPC().getFactorMatrix()
+            out.update(factorisation_flops=float(F.getMumpsRinfog(3)),
+                       factor_entries=int(F.getMumpsInfog(20)))
+    except PETSc.Error as e:
+        out = {"failed": f"PETSc error {e.ierr}"}
+    ksp.destroy()
+    return out
+
+
+def lu_survey() -> dict:
+    """Direct solvers on fresh VANS operators (docs/vans.md, "Where the demo step goes").
+
+    MUMPS's orderings (ICNTL(7)) on the demo mesh, the same box at Δx = d/2, the 2D unit box n = 64 and
+    the 3D box n = 8; on the demo mesh also MUMPS's workspace/scaling/pivoting options, PETSc's own LU
+    (nested dissection with a nonzero shift for the zero pressure diagonal) and SuperLU_dist; and the
+    number of symbolic and numerical factorisations PETSc does in 10 steps of one demo solver.
+    """
+    from mpi4py import MPI
+    from petsc4py import PETSc
+
+    from meshes.box import box_mesh
+    from meshes.collapse import collapse_box_2d
+    from vansfem.vans import petsc_options
+
+    base = {**petsc_options.mumps(), "mat_mumps_icntl_14": 100}
+    cases = {"demo mesh": (collapse_box_2d(MPI.COMM_WORLD, 0.0072, 0.00192, 1.5e-4),
+                           ("left", "right", "bottom")),
+             "demo box at dx = d/2": (collapse_box_2d(MPI.COMM_WORLD, 0.0072, 0.00192, 0.75e-4),
+                                      ("left", "right", "bottom")),
+             "2D box n = 64": (box_mesh(MPI.COMM_WORLD, [64, 64]), ("left", "right", "bottom", "top")),
+             "3D box n = 8": (box_mesh(MPI.COMM_WORLD, [8, 8, 8]),
+                              ("left", "right", "bottom", "top", "back", "front"))}
+    out: dict = {}
+    for label, (tm, walls) in cases.items():
+        s = _fresh_operator(tm, walls)
+        row = {"dofs": s.num_dofs}
+        for name in ("auto", "amf", "amd", "pord", "metis"):
+            row[f"mumps_{name}"] = _factorise(s.A, s.b, {**petsc_options.mumps(ordering=name),
+                                                         "mat_mumps_icntl_14": 100})
+        if label == "demo mesh":
+            variants = (("icntl_14=20", {"mat_mumps_icntl_14": 20}), ("no scaling", {"mat_mumps_icntl_8": 0}),
+                        ("icntl_6=0", {"mat_mumps_icntl_6": 0}),
+                        ("no null-pivot detection", {"mat_mumps_icntl_24": 0}))
+            for name, extra in variants:
+                row[f"mumps_auto_{name}"] = _factorise(s.A, s.b, {**base, **extra})
+            row["petsc_lu_nd_shift"] = _factorise(s.A, s.b, {
+                "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "petsc",
+                "pc_factor_mat_ordering_type": "nd", "pc_factor_shift_type": "nonzero"})
+            row["superlu_dist"] = _factorise(s.A, s.b, petsc_options.superlu_dist())
+        out[label] = row
+        s.destroy()
+    PETSc.Log.begin()
+    sym, num = PETSc.Log.Event("MatLUFactorSym"), PETSc.Log.Event("MatLUFactorNum")
+    c0 = (sym.getPerfInfo()["count"], num.getPerfInfo()["count"])
+    demo = run_demo(10, ["fresh"])
+    out["factorisations_in_10_demo_steps"] = {
+        "symbolic": sym.getPerfInfo()["count"] - c0[0], "numerical": num.getPerfInfo()["count"] - c0[1],
+        "steps_including_warm_up_and_steady_start": demo["fresh"]["preconditioner_setups"]}
     return out
 
 
@@ -343,8 +559,11 @@ def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3
 
     load0 = os.getloadavg()[0]
     demo = run_demo(demo_steps, list(CONFIGS))
+    breakdown = demo_breakdown()
     if not with_3d:
-        return {"demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"], "demo_mesh": demo,
+        return {"demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"],
+                "demo_mesh_ms_per_step_collapse_default": demo["fresh_amf"]["cpu_ms_mean"],
+                "demo_mesh": demo, "demo_mesh_breakdown": breakdown,
                 "load_average": [load0, os.getloadavg()[0]]}
     big = run_3d(sizes_3d[-1], steps_3d, (["baseline"] if baseline_3d else []) + ["fresh", "reuse"])
     # the open top (the collapse's boundary): iterations over three refinements, BDF2 steps
@@ -357,8 +576,10 @@ def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3
     mean = float(np.mean(its))
     return {
         "demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"],
+        "demo_mesh_ms_per_step_collapse_default": demo["fresh_amf"]["cpu_ms_mean"],
         "demo_mesh_dofs": demo["reuse"]["dofs"],
         "demo_mesh": demo,
+        "demo_mesh_breakdown": breakdown,
         "dofs_per_s_3d_iterative": big["reuse"]["dofs_per_cpu_s"],
         "dofs_3d": big["reuse"]["dofs"],
         "3d_iterative": big,
@@ -423,9 +644,13 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--steps-3d", type=int, default=4, help="--json: steps of the 3D case at 113 k dofs")
     ap.add_argument("--no-baseline-3d", action="store_true", help="--json: skip the 3D baseline (slow)")
     ap.add_argument("--no-3d", action="store_true", help="--json: the demo mesh only")
+    ap.add_argument("--lu-survey", action="store_true", help="direct solvers and MUMPS orderings (lu_survey)")
     ap.add_argument("--fieldsplit-diagnostic", type=int, default=None, metavar="N",
                     help="3D box n = N: iterations with exact velocity / pressure-Laplacian solves")
     args = ap.parse_args(argv)
+    if args.lu_survey:
+        print(json.dumps(lu_survey(), indent=1))
+        return
     if args.fieldsplit_diagnostic:
         print(json.dumps(fieldsplit_diagnostic(args.fieldsplit_diagnostic), indent=1))
         return
