@@ -20,7 +20,7 @@ machine's load hits all alike): ``baseline`` = the scheme and set-up before the 
 convection and the reuse (conservative "extrapolated-conservative" convection, one quadrature degree
 2k + 1 for every term, a fresh factorisation / preconditioner each step); ``fresh`` = the current
 forms (skew-symmetric convection, per-term quadrature degrees) with a fresh preconditioner each step;
-``fresh_amf`` = ``fresh`` with MUMPS's AMF ordering (the 2D collapse runs' set-up);
+``fresh_amf`` = ``fresh`` with MUMPS's AMF ordering (tried for the 2D collapse runs);
 ``reuse`` = the current forms with ``reuse_preconditioner=True`` and AMF. Cases: the demo's 2D mesh
 (demos/immersed_collapse.py: 0.0072 × 0.00192 m, Δx = d = 150 µm, 5,924 dofs, DG0 fields, MUMPS,
 model A, Δt_f = 2.21e-4 s, water-like fluid) with a slumping column (φ = 0.58, smooth edge of width d,
@@ -29,7 +29,7 @@ iterative solver at n = 8, 11, 16 (15 k, 38 k, 113 k dofs). Keys: ``demo_mesh_ms
 CPU ms per step, refactorisations included), ``dofs_per_s_3d_iterative`` (dofs / mean CPU s per step
 at 113 k dofs), ``iterations_3d`` (Krylov iterations per refinement), ``iterations_3d_open_top`` (the
 same column under an open top, p = 0 on y = 1 and free-slip sides, per refinement),
-``demo_mesh_ms_per_step_collapse_default`` (``fresh_amf``'s mean), ``demo_mesh_breakdown`` (each part
+``demo_mesh_ms_per_step_fresh_amf`` (``fresh_amf``'s mean), ``demo_mesh_breakdown`` (each part
 of the demo step timed alone: :func:`demo_breakdown`), ``load_average``.
 
     python benchmarks/vans_solver.py --lu-survey              # MUMPS orderings, PETSc LU, SuperLU_dist
@@ -121,7 +121,7 @@ CONFIGS = {
     "baseline": {"convection": "extrapolated-conservative", "fixed_degree": True, "reuse": False,
                  "ordering": "auto"},
     "fresh": {"convection": "extrapolated", "fixed_degree": False, "reuse": False, "ordering": "auto"},
-    # the collapse runner's 2D default since issue 14 §3 (vansfem.runs.fluid_models.VANSModel)
+    # MUMPS's AMF ordering (tried for the 2D collapse runs, not adopted: docs/vans.md)
     "fresh_amf": {"convection": "extrapolated", "fixed_degree": False, "reuse": False, "ordering": "amf"},
     "reuse": {"convection": "extrapolated", "fixed_degree": False, "reuse": True, "ordering": "amf"},
 }
@@ -218,7 +218,7 @@ _SURVEY = itertools.count()
 def demo_breakdown(repeats: int = 30) -> dict:
     """Where the demo mesh's step goes: each part timed alone (median CPU ms over ``repeats`` calls).
 
-    One solver of the collapse runner's set-up before issue 14 §3's ordering change (``fresh``), after
+    One solver of the collapse runner's set-up (``fresh``: MUMPS, its automatic ordering), after
     5 steps of the slumping column of :func:`run_demo`: the residual vector and the matrix assembly
     (the blocked PETSc matrix, and the velocity block's kernel alone into a dolfinx CSR matrix, which
     shows what the PETSc insertion adds), with the FFCx default C flags and with ``-O3 -march=native``;
@@ -562,7 +562,7 @@ def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3
     breakdown = demo_breakdown()
     if not with_3d:
         return {"demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"],
-                "demo_mesh_ms_per_step_collapse_default": demo["fresh_amf"]["cpu_ms_mean"],
+                "demo_mesh_ms_per_step_fresh_amf": demo["fresh_amf"]["cpu_ms_mean"],
                 "demo_mesh": demo, "demo_mesh_breakdown": breakdown,
                 "load_average": [load0, os.getloadavg()[0]]}
     big = run_3d(sizes_3d[-1], steps_3d, (["baseline"] if baseline_3d else []) + ["fresh", "reuse"])
@@ -576,7 +576,7 @@ def issue_report(demo_steps: int, steps_3d: int, sizes_3d: list[int], baseline_3
     mean = float(np.mean(its))
     return {
         "demo_mesh_ms_per_step": demo["reuse"]["cpu_ms_mean"],
-        "demo_mesh_ms_per_step_collapse_default": demo["fresh_amf"]["cpu_ms_mean"],
+        "demo_mesh_ms_per_step_fresh_amf": demo["fresh_amf"]["cpu_ms_mean"],
         "demo_mesh_dofs": demo["reuse"]["dofs"],
         "demo_mesh": demo,
         "demo_mesh_breakdown": breakdown,

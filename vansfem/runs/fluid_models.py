@@ -201,8 +201,9 @@ class VANSModel:
             spanwise = None
         drag, viscosity = closure_laws(f)
         # MUMPS with 100 % extra workspace: badly scaled saddle points (a vanishing fluid) need pivoting
-        options = {**petsc_options.mumps(ordering="amf" if f.dimension == "2d" else "auto"),
-                   "mat_mumps_icntl_14": 100}  # AMF: a third fewer flops on the 2D boxes (docs/vans.md)
+        # (MUMPS's AMF ordering factorises the 2D boxes with a third fewer flops, but its round-off moved
+        # the demo's T95 outside the regression tolerance: not used, docs/vans.md)
+        options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
         # a fresh LU factorisation every step: keeping the factors (reuse_preconditioner, measured 21 %
         # cheaper, docs/vans.md) ended a run stopped by a signal and resumed equal to the uninterrupted one
         # only to the GMRES tolerance (runout 2.5e-12 relative). The solver now checkpoints the lagged
