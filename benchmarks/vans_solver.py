@@ -285,6 +285,11 @@ def demo_breakdown(repeats: int = 30) -> dict:
            "velocity_block_into_its_petsc_matrix_ms": cpu_ms(lambda: separately(blocks[:1])),
            "matrix_ms_O3_march_native": cpu_ms(matrix(J_native)),
            "velocity_block_kernel_into_csr_ms": cpu_ms(kernel_uu)}
+    values = []
+    for form in (s.J_form, J_native):
+        matrix(form)()
+        values.append(A.getValuesCSR()[2].copy())
+    out["matrix_O3_march_native_bit_identical"] = bool(np.array_equal(*values))
     s._assemble_operators()
     b, x = s.b, s.dx_vec.duplicate()
     orderings = {}
