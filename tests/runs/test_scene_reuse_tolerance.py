@@ -80,3 +80,16 @@ def test_reuse_tolerance_reaches_the_projector_of_the_vans_model(monkeypatch):
             VANSModel(setup, None, None)
         got = seen["reuse_tolerance"]
         assert got is None if expected is None else got == pytest.approx(expected * setup.si.d, rel=1e-12)
+
+
+def test_reuse_tolerance_is_a_study_axis():
+    # `vansfem study --vary fluid.reuse_tolerance=off,0,0.05` (docs/speed_accuracy.md): "off" stays text
+    from vansfem.speed_accuracy import study_settings
+    from vansfem.study import _parse_axis
+
+    key, values = _parse_axis("fluid.reuse_tolerance=off,0,0.05")
+    assert (key, values) == ("fluid.reuse_tolerance", ["off", 0, 0.05])
+    settings = study_settings({key: values})
+    assert settings[0] == {}
+    got = [_apply(quick_scene(), s).fluid.reuse_tolerance for s in settings]
+    assert got == [REUSE_TOLERANCE, "off", 0.0, 0.05]
