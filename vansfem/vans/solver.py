@@ -500,6 +500,19 @@ class VANSSolver:
                 fem.form(forms.with_quadrature_degrees(lap, qd)))
 
     def _setup_linear_algebra(self) -> None:
+        self._direct = (self.petsc_options.get("ksp_type") == "preonly"
+                        and self.petsc_options.get("pc_type") in ("lu", "cholesky"))
+        if self.reuse_preconditioner and self._direct:
+            # Bit-reproducible GMRES on the lagged factorisation (a resumed run equals the uninterrupted
+            # one): PETSc's VecMDot and VecMAXPY through BLAS gemv, its default, sum in an order that
+            # depends on the vectors' addresses (measured: two identical runs in one process differed by
+            # 1e-14); its plain loops do not. A process-wide PETSc option, set unless the user set it, and
+            # set before this solver creates its vectors: a vector takes it when it is created (the first
+            # solver of a process otherwise kept gemv, tests/vans/test_reuse.py).
+            opts = PETSc.Options()
+            for key in ("vec_mdot_use_gemv", "vec_maxpy_use_gemv"):
+                if not opts.hasName(key):
+                    opts[key] = 0
         self.A = fpetsc.create_matrix(self.J_form, kind="mpi")
         spaces = [self.V, self.Q]
         self.b = fpetsc.create_vector(spaces, kind="mpi")
@@ -544,17 +557,8 @@ class VANSSolver:
         opts.prefixPop()
         ksp.setFromOptions()
         self.ksp = ksp
-        self._direct = (self.petsc_options.get("ksp_type") == "preonly"
-                        and self.petsc_options.get("pc_type") in ("lu", "cholesky"))
         if self.reuse_preconditioner:
             if self._direct:  # GMRES on the lagged factorisation (right-preconditioned: true residual)
-                # Bit-reproducible GMRES (a resumed run equals the uninterrupted one): PETSc's VecMDot and
-                # VecMAXPY through BLAS gemv, its default, sum in an order that depends on the vectors'
-                # addresses (measured: two identical runs in one process differed by 1e-14); its plain
-                # loops do not. A process-wide PETSc option, set unless the user set it.
-                for key in ("vec_mdot_use_gemv", "vec_maxpy_use_gemv"):
-                    if not opts.hasName(key):
-                        opts[key] = 0
                 max_it = self.reuse_max_iterations or 6
                 ksp.setType("gmres")
                 ksp.setGMRESRestart(4 * max_it)
