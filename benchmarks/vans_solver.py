@@ -30,11 +30,15 @@ CPU ms per step, refactorisations included), ``dofs_per_s_3d_iterative`` (dofs /
 at 113 k dofs), ``iterations_3d`` (Krylov iterations per refinement), ``iterations_3d_open_top`` (the
 same column under an open top, p = 0 on y = 1 and free-slip sides, per refinement),
 ``demo_mesh_ms_per_step_fresh_amf`` (``fresh_amf``'s mean), ``demo_mesh_breakdown`` (each part
-of the demo step timed alone: :func:`demo_breakdown`), ``load_average``.
+of the demo step timed alone: :func:`demo_breakdown`), ``load_average``. CPU time of this process is
+used because the 2-core development machine is shared: wall time mostly measures the wait for a core
+(both are reported). ``reuse`` keeps AMF, the ordering the 2D collapse runs had when it was measured
+(docs/vans.md, "Where the demo step goes"); the collapse runs are back on MUMPS's own choice.
 
     python benchmarks/vans_solver.py --lu-survey              # MUMPS orderings, PETSc LU, SuperLU_dist
-CPU time of this process is used because the 2-core development machine is shared: wall time mostly
-measures the wait for a core (both are reported).
+
+``--lu-survey`` factorises fresh VANS operators with each MUMPS ordering and other direct solvers
+(:func:`lu_survey`).
 """
 
 from __future__ import annotations

@@ -45,7 +45,7 @@ def test_reuse_tolerance_off_survives_a_written_and_read_scene(tmp_path):
     scene = _apply(quick_scene(), {"fluid.reuse_tolerance": 0.2})
     path.write_text(scene.to_toml())
     assert load_scene(path).fluid.reuse_tolerance == 0.2
-    assert isinstance(Scene.from_dict(scene.to_dict()), Scene)
+    assert Scene.from_dict(scene.to_dict()).fluid.reuse_tolerance == 0.2
 
 
 class _Reached(Exception):

@@ -98,3 +98,15 @@ def test_particle_fields_and_dt(solver, monkeypatch):
             solver.step(bad)
     with pytest.raises(ValueError, match="eps"):
         solver.initialise(eps=2.0)
+
+
+def test_mumps_ordering_is_icntl_7_and_an_unknown_one_is_refused():
+    # the values of ICNTL(7) in the MUMPS users' guide: 0 AMD, 2 AMF, 3 SCOTCH, 4 PORD, 5 METIS,
+    # 6 QAMD, 7 automatic; "auto" leaves MUMPS's own choice (no ICNTL(7) option set)
+    from vansfem.vans import petsc_options
+
+    assert "mat_mumps_icntl_7" not in petsc_options.mumps()
+    expected = {"amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6}
+    assert {k: petsc_options.mumps(k)["mat_mumps_icntl_7"] for k in expected} == expected
+    with pytest.raises(ValueError, match=r"ordering must be one of .*'amf'.*got 'nd'"):
+        petsc_options.mumps("nd")

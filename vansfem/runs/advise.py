@@ -259,7 +259,7 @@ def _column_reynolds(scene: Any, st: float, r: float) -> float:
 
 def _terms(scene: Any, model: str, st: float, r: float, regime: str, re_col: float,
            re_h: float) -> list[Term]:
-    """The recommendations, by the module's thresholds (expected effects, to be measured)."""
+    """The recommendations, by the module's thresholds (backed per regime: docs/speed_accuracy.md §4)."""
     out: list[Term] = []
     drop_fluid = regime == "free-fall" and st >= FREE_FALL_MARGIN * ST_C and r >= FREE_FALL_MARGIN * R_C
     out.append(Term(

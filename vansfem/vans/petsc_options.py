@@ -18,8 +18,8 @@ __all__ = ["mumps", "MUMPS_ORDERINGS", "superlu_dist", "fieldsplit_schur", "name
 SOLVER_NAMES = ("mumps", "superlu_dist", "iterative", "iterative-lsc", "iterative-mass")
 
 
-# MUMPS's fill-reducing orderings, ICNTL(7)
 MUMPS_ORDERINGS = {"auto": 7, "amd": 0, "amf": 2, "scotch": 3, "pord": 4, "metis": 5, "qamd": 6}
+"""MUMPS's fill-reducing orderings: name -> the value of ICNTL(7) (MUMPS users' guide)."""
 
 
 def mumps(ordering: str = "auto") -> dict[str, Any]:

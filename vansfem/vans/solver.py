@@ -908,6 +908,7 @@ class VANSSolver:
         return max(1, its), float(ksp.getResidualNorm())
 
     def _ksp_operator(self) -> Any:
+        """The operator the KSP solves with: A, or Pᵀ A P on the periodic subspace."""
         return self.A if self._periodic is None else self.A_r
 
     def _refresh_lagged_matrix(self) -> None:
