@@ -51,6 +51,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
@@ -330,7 +331,7 @@ def demo_breakdown(repeats: int = 30) -> dict:
     return out
 
 
-def _fresh_operator(tm, walls):
+def _fresh_operator(tm: Any, walls: tuple[str, ...]) -> Any:
     """A VANSSolver on ``tm`` (no slip on ``walls``, ε = 0.8, β = 10) with its operator assembled."""
     from vansfem.vans.boundary import NoSlip
     from vansfem.vans.solver import VANSSolver
@@ -343,7 +344,7 @@ def _fresh_operator(tm, walls):
     return s
 
 
-def _factorise(A, b, options: dict, repeats: int = 3) -> dict:
+def _factorise(A: Any, b: Any, options: dict, repeats: int = 3) -> dict:
     """Factorise A with ``options`` (a direct solver) ``repeats`` times: min CPU ms, MUMPS's counts."""
     from petsc4py import PETSc
 
