@@ -69,3 +69,51 @@ def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     sens = max(partition["dx_d"], r["shuffled"]["dx_d"])
     assert d1["dx_d"] <= 10 * sens + FLOOR_X, r
     assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
+
+
+def test_mpi_scene_key_dem_distributed_is_refused_where_not_supported(tmp_path):
+    # in-process, no run: the distributed DEM is for VANS scenes, and its coupled runs have no checkpoints
+    from vansfem.runs.driver import run
+    from vansfem.runs.scene import Scene, SceneError
+
+    with pytest.raises(SceneError, match=r"dem.distributed = True is out of range: allowed false for "
+                                         r"fluid.model = 'none'"):
+        Scene.from_dict({"dem": {"distributed": True}})
+    scene = Scene.from_dict({"fluid": {"model": "A", "stokes": 0.5, "density_ratio": 1.6},
+                             "dem": {"distributed": True}})
+    with pytest.raises(ValueError, match=r"checkpoint_every = 1.0 is out of range for dem.distributed = "
+                                         r"true: allowed None"):
+        run(scene, tmp_path / "run", checkpoint_every=1.0, progress=False)
+    assert not (tmp_path / "run").exists()
+
+
+@pytest.mark.slow
+def test_mpi_quick_demo_on_the_distributed_dem(tmp_path, run_mpi):
+    """`demos/immersed_collapse.py --quick --distributed-dem` on 2 ranks against the replicated run on 1.
+
+    Both runs of the reduced column (207 grains, to t√(g/H_i) = 1.5) are summed in different orders; the
+    quick collapse is slow enough that this stays at round-off: measured 4.3·10⁻⁹ d on the front curve
+    (the replicated 2-rank run: 5.5·10⁻⁹ d). Bar: the existing 1-vs-2-rank test's 10⁻⁶ on the runout and
+    10⁻⁶ d on the front curve.
+    """
+    import subprocess
+    import sys
+
+    from dem.diagnostics import load_timeseries
+
+    root = HERE.parents[1]
+    demo = root / "demos" / "immersed_collapse.py"
+    one = tmp_path / "one"
+    proc = subprocess.run([sys.executable, str(demo), "--quick", "--out", str(one)], capture_output=True,
+                          text=True, timeout=900, cwd=root)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    two = tmp_path / "two"
+    run_mpi(demo, "--quick", "--distributed-dem", "--out", str(two), n=2, timeout=900)
+    s1, s2 = (json.loads((p / "summary.json").read_text()) for p in (one, two))
+    assert s2["n_ranks"] == 2 and abs(s2["runout"] - s1["runout"]) < 1e-6
+    ranks = s2["distributed_dem"]["per_rank"]
+    assert sum(r["n_owned"] for r in ranks) == s2["n_particles"] and all(r["n_owned"] > 0 for r in ranks)
+    assert s2["exchange_residual"] < 1e-13
+    x1, x2 = (load_timeseries(p / "timeseries.csv")["X_f"] for p in (one, two))
+    assert x1.shape == x2.shape
+    assert abs(x1 - x2).max() / s1["si"]["d"] < 1e-6
