@@ -60,6 +60,8 @@ class DistributedRunDEM:
         self._e_el = 0.0
 
     def __getattr__(self, name: str) -> Any:
+        if name == "dem":       # not set yet (a copy or an unpickling): no recursion
+            raise AttributeError(name)
         return getattr(self.dem, name)
 
     def sync(self) -> None:
