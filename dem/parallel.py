@@ -186,7 +186,10 @@ class DistributedSimulation:
         self.n_springs_migrated = 0
         # wall seconds of this rank in step(): rebuilds (migration, ghosts, lists), ghost updates, the
         # reductions (their waits include the other ranks' imbalance), and everything else (the kernels)
-        self.timers = {"rebuild": 0.0, "ghost_update": 0.0, "allreduce": 0.0, "total": 0.0}
+        # compute_cpu: process (CPU) time of the kernels alone (kick–drift, forces, final kick), which the
+        # waits for a core on a loaded machine do not inflate
+        self.timers = {"rebuild": 0.0, "ghost_update": 0.0, "allreduce": 0.0, "total": 0.0,
+                       "compute_cpu": 0.0}
         self._sync_walls()
         self._restoring = _restore is not None
         self._springs = (np.zeros(0, dtype=np.int64), np.zeros((0, 3)))
@@ -756,14 +759,18 @@ class DistributedSimulation:
         dt = self._dt
         g = self.gravity
 
+        cpu = time.process_time
+
         def kick_drift(nkick: int) -> float:
             ov = self._ov
+            c0 = cpu()
             maxd, power = _kick_drift(
                 ov["x"], ov["v"], ov["w"], ov["vpr"], ov["wpr"], ov["f"], ov["t"], ov["mass"], ov["inv_m"],
                 ov["inv_i"], ov["fext"], ov["text"], ov["beta"], ov["udrag"], ov["xref"], g, dt, nkick,
                 self._lower, self._upper, self._box_len, self._periodic, self._has_ext, self._has_drag, True,
                 ov["jdrag"])
             self._add_work(power)
+            tm["compute_cpu"] += cpu() - c0
             return maxd
 
         clock = time.perf_counter
@@ -797,7 +804,9 @@ class DistributedSimulation:
                 tm["ghost_update"] += clock() - t1
             self._f[self._n_own:] = 0.0
             self._t[self._n_own:] = 0.0
+            c0 = cpu()
             self._compute(dt)
+            tm["compute_cpu"] += cpu() - c0
             self._wf_sum += self._wf
             if s < n - 1:
                 if (s & 63) == 63:
@@ -811,9 +820,11 @@ class DistributedSimulation:
                         raise
                 maxd = kick_drift(2)
             else:
+                c0 = cpu()
                 status, bad, ek = _final_kick(
                     ov["v"], ov["w"], ov["f"], ov["t"], ov["inv_m"], ov["inv_i"], ov["rad"], ov["fext"],
                     ov["text"], ov["beta"], ov["udrag"], g, dt, self._has_ext, self._has_drag, ov["jdrag"])
+                tm["compute_cpu"] += cpu() - c0
                 self._finish(n)
                 tm["total"] += clock() - t_start
                 self._check(status, bad, ek)

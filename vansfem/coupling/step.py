@@ -227,6 +227,9 @@ class VANSDEMCoupling:
         self.ledger = ExchangeLedger(resolved=self.gdim)
         self.timings: dict[str, float] = dict.fromkeys(
             ("dem", "projection", "fluid_assembly", "fluid_solve", "interpolation", "other"), 0.0)
+        # CPU (process) seconds of the DEM's kernels: the serial DEM's whole sub-cycle, the distributed
+        # DEM's kernels without its messages (a measure the waits of a loaded machine do not inflate)
+        self.timings["dem_compute_cpu"] = 0.0
         if isinstance(sim, DistributedSimulation):
             # of "dem": the distributed DEM's communication (rebuilds with migration, ghost updates, the
             # reductions; their waits include the other rank's imbalance), from its own timers
@@ -494,6 +497,7 @@ class VANSDEMCoupling:
             span.update(c_i=self._c_i, u_sub=self._u_sub, theta=self._theta)
         self._carry(span)
         timers = dict(sim.timers) if self.distributed else None
+        c0 = time.process_time()
         try:
             sim.step(n_sub)
         except SimulationUnstable as err:
@@ -504,6 +508,9 @@ class VANSDEMCoupling:
         if timers is not None:
             for k in ("rebuild", "ghost_update", "allreduce"):
                 self.timings["dem_" + k] += sim.timers[k] - timers[k]
+            self.timings["dem_compute_cpu"] += sim.timers["compute_cpu"] - timers["compute_cpu"]
+        else:
+            self.timings["dem_compute_cpu"] += time.process_time() - c0
         span = self._carried(span)
         beta_i = span["beta_i"]
         self._u_tilde, self._gp_tilde = span["u_tilde"], span["gp_tilde"]
