@@ -1079,9 +1079,11 @@ class Projector:
         md = self._m
         n = xp.shape[0]
         ids = np.asarray(ids).reshape(-1) if ids is not None else None
-        if ids is None or ids.shape != (n,):
-            raise ValueError(f"ids: distributed = True needs the global ids of the {n} grains given, got "
-                             f"{None if ids is None else ids.shape}")
+        ok = ids is not None and ids.shape == (n,)
+        # refused on every rank if on one (no rank is left waiting in the exchange)
+        if not md.comm.allreduce(ok, op=MPI.LAND):
+            raise ValueError(f"ids: distributed = True needs the global ids of the {n} grains given (on "
+                             f"every rank), got {None if ids is None else ids.shape}")
         n_global = int(md.comm.allreduce(n, op=MPI.SUM))
         depth = 1.0 if self.spanwise_depth is None else self.spanwise_depth
         vol_owned = md.comm.allreduce(float(np.sum((4.0 / 3.0) * np.pi * r**3 / depth)), op=MPI.SUM)
