@@ -22,7 +22,8 @@ Usage (the whole measurement, one command, on a quiet machine with ≥ 2 free co
   python benchmarks/parallel_scaling.py > scaling.json
   python benchmarks/parallel_scaling.py --quick        # small sizes: tests the script (numbers meaningless)
   python benchmarks/parallel_scaling.py --skip-demo    # the DEM part only
-  python benchmarks/parallel_scaling.py --demo-only --demo-end-time 4   # the demo only, to t√(g/H_i) = 4
+  python benchmarks/parallel_scaling.py --demo-only --demo-end-time 5 --demo-repeat 2   # the demo only,
+                                                       # to t√(g/H_i) = 5, the fastest of 2 interleaved rounds
   python benchmarks/parallel_scaling.py --model-only   # the projection with the documented 1-rank cost
 """
 
@@ -154,11 +155,14 @@ def measure_dem(quick: bool, ranks: list[int], tmp: Path) -> dict:
     return res
 
 
-def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | None = None) -> dict:
+def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | None = None,
+                 repeat: int = 1) -> dict:
     import resource
 
-    out: dict = {"end_time": end_time, "quick": quick}
-    runs = [(p, False) for p in ranks] + [(p, True) for p in ranks if p > 1]
+    out: dict = {"end_time": end_time, "quick": quick, "repeat": repeat}
+    # the configurations interleaved, `repeat` rounds; each keeps its fastest run (a shared machine's load
+    # changes between runs: the fastest is the least disturbed)
+    runs = ([(p, False) for p in ranks] + [(p, True) for p in ranks if p > 1]) * max(1, repeat)
     for p, dist in runs:
         key = f"{p}_distributed" if dist else str(p)
         folder = tmp / f"demo_{key}"
@@ -174,8 +178,12 @@ def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | Non
         after = resource.getrusage(resource.RUSAGE_CHILDREN)
         cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
         summary = json.loads((folder / "summary.json").read_text())
-        out[key] = {"ranks": p, "distributed_dem": dist, "wall_time_s": summary["wall_time_s"],
-                    "cpu_s_all_ranks": cpu,
+        walls = out.get(key, {}).get("wall_times_s", []) + [summary["wall_time_s"]]
+        if key in out and out[key]["wall_time_s"] <= summary["wall_time_s"]:
+            out[key]["wall_times_s"] = walls
+            continue
+        out[key] = {"ranks": p, "wall_times_s": walls, "distributed": dist,
+                    "wall_time_s": summary["wall_time_s"], "cpu_s_all_ranks": cpu,
                     "timings_s_rank0": summary.get("timings_s"),
                     **{k: summary[k] for k in ("runout", "T95", "fluid_steps", "n_particles", "n_fluid_dofs",
                                                "exchange_residual", "t_end_star", "distributed_dem")
@@ -248,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="small sizes, to test the script")
     ap.add_argument("--skip-demo", action="store_true", help="the DEM part only")
     ap.add_argument("--demo-only", action="store_true", help="the demo part only")
+    ap.add_argument("--demo-repeat", type=int, default=1,
+                    help="rounds of the demo configurations, interleaved; each keeps its fastest run")
     ap.add_argument("--demo-end-time", type=float, default=None,
                     help="the demo's --end-time t√(g/H_i) (a reduced demo; default: the demo's own)")
     ap.add_argument("--ranks", default="1,2", help="rank counts (default 1,2)")
@@ -276,7 +286,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory() as tmp:
         if not args.skip_demo:
-            demo = measure_demo(args.quick, ranks, Path(tmp), args.demo_end_time)
+            demo = measure_demo(args.quick, ranks, Path(tmp), args.demo_end_time, args.demo_repeat)
             result["demo_speedup_2_ranks"] = demo.get("demo_speedup_2_ranks")
             result["demo"] = demo
         if args.demo_only:
