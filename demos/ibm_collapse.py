@@ -5,7 +5,8 @@
 # 2 cores: the seed's full case (table 1: L_i/d = 16, L_z = 5 d, d/Δx_I = 20, scenes/ibm_full.toml)
 # has ≈ 6·10⁸ dofs and costs ≈ 6·10⁴ core-hours per unit of t√(g/H_i) (docs/ibm.md §10).
 #
-# Usage: `python demos/ibm_collapse.py [--out DIR] [--quick] [--vans] [--resolution 4]`;
+# Usage: `python demos/ibm_collapse.py [--out DIR] [--quick] [--vans] [--resolution 4] [--forcing direct]
+# [--checkpoint-every 1] [--resume DIR]`;
 # `mpiexec -n 2 python demos/ibm_collapse.py`. `--vans` runs the mesoscale VANS/DEM (model A, ξ = 1,
 # η_eff = η(1 + 5/2 φ), Δx_V = d, 2D) on the very same cut column, for the comparison of docs/ibm.md §10.
 #
@@ -64,10 +65,19 @@ parser.add_argument("--interface", default="Ro", help="Ro or Ri")
 parser.add_argument("--scheme", default="fractional", help="monolithic or fractional")
 parser.add_argument("--end-time", type=float, default=8.0, help="cap of t sqrt(g/H_i)")
 parser.add_argument("--max-steps", type=int, default=None, help="cap of fluid steps")
+parser.add_argument("--forcing", default="penalty", choices=("penalty", "direct"),
+                    help="penalty (tau = dt_f, Lambda sets dt_f) or direct (fractional; dt_f = the CFL step)")
+parser.add_argument("--forcing-iterations", type=int, default=3,
+                    help="direct forcing: forced solves per step")
+parser.add_argument("--checkpoint-every", type=float, default=None,
+                    help="write checkpoint.npz every this many sqrt(H_i/g) (resume with --resume DIR)")
+parser.add_argument("--resume", default=None, help="continue the checkpointed run in this folder")
 args = parser.parse_args()
 
 if args.quick:
     length, resolution, max_steps, scheme = 4.0, args.resolution or 2.0, args.max_steps or 6, "monolithic"
+    if args.forcing == "direct":
+        scheme = "fractional"          # the direct forcing acts on the fractional step's prediction
 else:
     length, resolution, max_steps, scheme = 6.0, args.resolution or 3.0, args.max_steps, args.scheme
 sigma_over_d = 0.25 if args.quick else 1.0 / resolution     # σ = Δx (quick: 2σ = Δx)
@@ -86,10 +96,12 @@ if args.vans:
     bound = stable_fluid_step(DragLaw("lacaze", xi=1.0), psi.rho_p, psi.d, psi.eta, PHI_DENSE) / psi.time_unit
     fluid_step = min(psi.dt_fluid / psi.time_unit, 0.9 * bound)
 else:
+    direct = args.forcing == "direct"
     fluid = FluidParameters(model="ibm", stokes=0.5, density_ratio=1.6, inertia=True, resolution=resolution,
                             interface=args.interface, sigma_over_d=sigma_over_d,
-                            penalty_number=args.penalty_number, scheme=scheme)
-    fluid_step = 0.02                              # not used: Λ sets Δt_f
+                            penalty_number=None if direct else args.penalty_number, scheme=scheme,
+                            forcing=args.forcing, forcing_iterations=args.forcing_iterations)
+    fluid_step = 0.02                              # not used: Λ (penalty) or the CFL step (direct) sets Δt_f
 scene = Scene(name="ibm-collapse-reduced" if not args.vans else "vans-collapse-reduced",
               geometry=geometry, contact=contact, fluid=fluid,
               time=TimeParameters(end_time=args.end_time, fluid_step=fluid_step, rest_energy=1e-5),
@@ -97,7 +109,8 @@ scene = Scene(name="ibm-collapse-reduced" if not args.vans else "vans-collapse-r
 
 # ## Run
 summary = run_ibm_collapse(scene, args.out, fluid_model="vans" if args.vans else "ibm", max_steps=max_steps,
-                           snapshot_times=() if args.quick else (0.5, 1.0, 2.0, 4.0))
+                           snapshot_times=() if args.quick else (0.5, 1.0, 2.0, 4.0),
+                           checkpoint_every=args.checkpoint_every, resume=args.resume)
 
 # ## Checks
 # Finite to the end; before the release, the walls (floor, and by friction the back wall and the gate)

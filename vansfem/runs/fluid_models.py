@@ -480,8 +480,16 @@ class IBMModel:
         # fractional: SOR for the velocity step — with τ = Δt_f its operator is the mass ρ/Δt_f (1 + α)
         # plus viscosity, a ratio Λ = ρΔx²/(ηΔt_f) ≥ 1 that keeps it well conditioned; measured 2–5× cheaper
         # per step than GAMG at Λ = 4–10 with mesh-independent counts (docs/ibm.md §8)
-        extra = ({} if f.scheme == "monolithic"
-                 else {"scheme": f.scheme, "petsc_options": {"velocity": {"pc_type": "sor"}}})
+        if f.scheme == "monolithic":
+            extra = {}
+        elif f.forcing == "penalty":
+            extra = {"scheme": f.scheme, "petsc_options": {"velocity": {"pc_type": "sor"}}}
+        else:
+            # direct forcing (docs/ibm.md §3): explicit convection keeps the velocity operator
+            # (ρc₀/Δt)M + K constant, so it is assembled and its GAMG hierarchy built once per BDF order
+            # and reused by the k + 1 solves of every step; Δt_f is the convective CFL step (si.ibm_values)
+            extra = {"scheme": f.scheme, "forcing": "direct", "forcing_iterations": f.forcing_iterations,
+                     "convection": "explicit" if f.inertia else "implicit"}
         self.flow = IBMFlow(msh, si.rho_f, si.eta, InterfaceModel.named(f.interface, si.sigma),
                             dt=si.dt_fluid, penalty_time=si.penalty_time, lower=[0.0, 0.0, 0.0],
                             upper=upper.tolist(), periodic=(False, False, True), noslip=walls,
@@ -625,8 +633,13 @@ class IBMModel:
 
     def summary(self) -> dict[str, Any]:
         """Dofs, cells, sub-steps, the cost per step and the rest load of the warm-up."""
-        return {"n_fluid_dofs": int(self.num_dofs), "cells": self.cells, "n_sub": self.n_sub,
-                "dt_fluid": self.si.dt_fluid, "penalty_number": self.si.penalty_number,
+        out = {}
+        if self.flow.forcing == "direct" and self.flow.slip_history:
+            slip = np.asarray(self.flow.slip_history, dtype=float)
+            out = {"interior_slip_max": float(np.max(slip)), "interior_slip_median": float(np.median(slip))}
+        return {**out, "n_fluid_dofs": int(self.num_dofs), "cells": self.cells, "n_sub": self.n_sub,
+                "forcing": self.flow.forcing, "dt_fluid": self.si.dt_fluid,
+                "penalty_number": self.si.penalty_number,
                 "seconds_per_fluid_step": self._timings["coupled_step"] / max(self._steps, 1),
                 "rest_load": self.load_check}
 

@@ -32,7 +32,7 @@ from vansfem.coupling.stability import STABILITY_FACTOR, stable_fluid_step
 from vansfem.coupling.stability import relaxation_time as _relaxation_time
 from vansfem.runs import limits
 from vansfem.runs.schema import Int, Real, SceneError, check, section
-from vansfem.runs.si import SIValues
+from vansfem.runs.si import IBM_CFL, SIValues, ibm_values
 from vansfem.vans.closures import DragLaw, closure_laws
 
 __all__ = [
@@ -258,6 +258,12 @@ class FluidParameters:
             coupling of docs/ibm.md §4) it sets the fluid step, Δt_f = ρΔx²/(ηΛ), and time.fluid_step is
             not used. None: Δt_f = time.fluid_step and Λ follows from it.
         scheme: IBM only: "monolithic" (MUMPS) or "fractional" (pressure correction, Krylov + GAMG).
+        forcing: IBM only: "penalty" (the implicit Brinkman penalty, τ = Δt_f, default) or "direct" (the
+            direct forcing on the predicted velocity, fractional scheme only, docs/ibm.md §3): its fluid
+            step is the convective CFL step Δt_f = C Δx/√(g H_i) (`vansfem.runs.si.ibm_values`), so
+            penalty_number must be omitted and time.fluid_step is not used.
+        forcing_iterations: IBM direct forcing only: the largest number k of forced velocity solves per
+            step, [1, 100] (Anderson mixing on f, the "half" target, docs/ibm.md §3).
         exchange: VANS only: the drag exchange of `vansfem.coupling.step` ("semi-implicit", stable for
             Δt_f ≤ 0.25 τ_p; "implicit": no τ_p bound, first order with a bias growing with Δt_f/τ_p,
             docs/coupling.md).
@@ -288,6 +294,8 @@ class FluidParameters:
     sigma_over_d: Real(gt=0, le=0.5, description="IBM: sigma/d") = 0.065
     penalty_number: Real(ge=0.1, le=1e6, description="IBM: rho dx^2/(eta tau)") | None = None
     scheme: Literal["monolithic", "fractional"] = "fractional"
+    forcing: Literal["penalty", "direct"] = "penalty"
+    forcing_iterations: Int(ge=1, le=100, description="IBM direct forcing: forced solves per step") = 3
     exchange: Literal["semi-implicit", "implicit"] = "semi-implicit"
 
     def __post_init__(self) -> None:
@@ -310,6 +318,14 @@ class FluidParameters:
                     raise SceneError(f"fluid.{name} is missing: fluid.model = {self.model!r} needs "
                                      f"(stokes, density_ratio) or (density, viscosity); allowed {what}")
         if self.model == "ibm":
+            if self.forcing == "direct" and self.scheme != "fractional":
+                raise SceneError(f"fluid.forcing = 'direct' is out of range for fluid.scheme = "
+                                 f"{self.scheme!r}: allowed 'penalty' (the direct forcing acts on the "
+                                 "predicted velocity of the fractional step; use scheme = 'fractional')")
+            if self.forcing == "direct" and self.penalty_number is not None:
+                raise SceneError(f"fluid.penalty_number = {self.penalty_number!r} is out of range for "
+                                 "fluid.forcing = 'direct': omit it (the direct forcing's step is the "
+                                 "convective CFL step, not set by a penalty number)")
             lo = 0.5 / self.resolution
             hi = 0.25 if self.interface == "Ri" else 0.5
             check("fluid.sigma_over_d", self.sigma_over_d, lo <= self.sigma_over_d <= hi,
@@ -500,7 +516,8 @@ class Scene:
                   f"{p.polydispersity:g} (the smallest grain keeps an alpha = 1 core)")
             si = self.si()
             lam = _get(si, "penalty_number")
-            check("fluid.penalty_number (from time.fluid_step)", lam, 0.1 <= lam <= 1e6, "[0.1, 1e6]")
+            if f.forcing == "penalty":
+                check("fluid.penalty_number (from time.fluid_step)", lam, 0.1 <= lam <= 1e6, "[0.1, 1e6]")
             return
         lx, ly, lz = g.tank_length * g.column_length, g.tank_height * g.column_length, g.depth
         if f.cell_size > min(lx, ly) / 2:
@@ -558,13 +575,11 @@ class Scene:
         dt_fluid = self.time.fluid_step * time_unit
         ibm: dict[str, float] = {}
         if f.model == "ibm":
-            dx = d / f.resolution
-            sigma = f.sigma_over_d * d
-            visc = rho_f * dx**2 / eta                          # ρΔx²/η: the viscous time of one cell
-            if f.penalty_number is not None:
-                dt_fluid = visc / f.penalty_number              # τ = Δt_f (seed (1.3))
-            ibm = {"dx": dx, "sigma": sigma, "contact_length": sigma if f.interface == "Ro" else 0.0,
-                   "penalty_time": dt_fluid, "penalty_number": visc / dt_fluid}
+            # the IBM step (penalty: Λ or time.fluid_step; direct: the convective CFL step), vansfem.runs.si
+            ibm = ibm_values(d=d, resolution=f.resolution, sigma_over_d=f.sigma_over_d, interface=f.interface,
+                             forcing=f.forcing, rho_f=rho_f, eta=eta, g=self.gravity, H_i=H_i,
+                             dt_fluid=dt_fluid, penalty_number=f.penalty_number)
+            dt_fluid = ibm.pop("dt_fluid")
         return SIValues(d=d, g=self.gravity, L_i=L_i, H_i=H_i, L_x=g.tank_length * L_i,
                         L_y=g.tank_height * L_i, L_z=g.depth * d, rho_p=rho_p, rho_f=rho_f, eta=eta,
                         St=St, r=r, time_unit=time_unit, dt_fluid=dt_fluid,
@@ -656,9 +671,6 @@ IBM_BYTES_PER_DOF = 1.1e4
 """Resident memory per dof of the fractional scheme [bytes]: the marginal peak RSS of 2 ranks between
 42 k and 296 k dofs (docs/ibm.md §10)."""
 
-IBM_CFL = 0.5
-"""Convective Courant number C of the direct forcing's step Δt_f = C Δx/√(g H_i) (docs/ibm.md §10)."""
-
 IBM_COARSENING = 3.0
 """Coarse cell / Δx of the refined collapse mesh away from the grains (meshes.refined)."""
 
@@ -724,11 +736,16 @@ def ibm_cost(scene: Scene, step_rate: float | None = None, bytes_per_dof: float 
     refined = (forcing == "direct") if refined is None else bool(refined)
     refined_dofs = _refined_ibm_dofs(scene)
     dofs = refined_dofs if refined else float(counts["dofs"])
-    if forcing == "direct":
-        dt = cfl * si.dx / math.sqrt(si.g * si.H_i)
-        penalty_number = si.rho_f * si.dx**2 / (si.eta * dt)
+    if forcing == scene.fluid.forcing and cfl == IBM_CFL:
+        dt, penalty_number = si.dt_fluid, si.penalty_number       # the step the runner takes
     else:
-        dt, penalty_number = si.dt_fluid, si.penalty_number
+        # the other forcing's step for the same scene (`vansfem.runs.si.ibm_values`, the one owner)
+        f = scene.fluid
+        c = ibm_values(d=si.d, resolution=f.resolution, sigma_over_d=f.sigma_over_d, interface=f.interface,
+                       forcing=forcing, rho_f=si.rho_f, eta=si.eta, g=si.g, H_i=si.H_i,
+                       dt_fluid=scene.time.fluid_step * si.time_unit, penalty_number=f.penalty_number,
+                       cfl=cfl)
+        dt, penalty_number = c["dt_fluid"], c["penalty_number"]
     steps = si.time_unit / dt
     t_end = scene.time.end_time if end_time is None else float(end_time)
     per_unit = steps * step_rate * dofs / 3600.0
@@ -782,8 +799,9 @@ def memory_estimate(scene: Scene) -> dict[str, float]:
     g, f = scene.geometry, scene.fluid
     cells = dofs = 0
     if f.model == "ibm":
-        # what `vansfem run` builds today (vansfem.runs.fluid_models.IBMModel): the penalty on the uniform box
-        c = ibm_cost(scene, forcing="penalty")
+        # what `vansfem run` builds today (vansfem.runs.fluid_models.IBMModel): the scene's forcing on the
+        # uniform box
+        c = ibm_cost(scene, forcing=f.forcing, refined=False)
         cells, dofs, fluid_bytes = c["tetrahedra"], c["dofs"], c["memory_GB"] * 1e9
     elif f.enabled:
         nx = max(1, round(g.tank_length * g.column_length / f.cell_size))

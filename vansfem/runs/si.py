@@ -8,10 +8,55 @@ docs/design.md §2 (d, L_i, H_i, St, r, …).
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from typing import Any
 
-__all__ = ["SIValues"]
+__all__ = ["IBM_CFL", "SIValues", "ibm_values"]
+
+IBM_CFL = 0.5
+"""Convective Courant number C of the direct forcing's step Δt_f = C Δx/√(g H_i) (docs/ibm.md §10)."""
+
+
+def ibm_values(*, d: float, resolution: float, sigma_over_d: float, interface: str, forcing: str,
+               rho_f: float, eta: float, g: float, H_i: float, dt_fluid: float,
+               penalty_number: float | None, cfl: float = IBM_CFL) -> dict[str, float]:
+    """The IBM entries of `SIValues`: Δx, σ, l_c and the fluid step with its τ and Λ (the one owner).
+
+    ``forcing="penalty"``: τ = Δt_f (seed (1.3)), so Λ = ρΔx²/(ηΔt_f) fixes the step, Δt_f = ρΔx²/(ηΛ),
+    or, without Λ, Δt_f = ``dt_fluid`` and Λ follows from it. ``forcing="direct"``: the forcing acts on the
+    predicted velocity, so no penalty number limits the step; Δt_f = C Δx/√(g H_i), the convective CFL
+    step of the collapse's velocity scale √(g H_i) (grains and fluid move slower, so a grain's displacement
+    per step is below C Δx as well), and the DEM sub-cycles inside it (N_sub = ⌈Δt_f/Δt_DEM⌉,
+    `vansfem.runs.preparation`). τ is then unused by the fluid and recorded as Δt_f; Λ = ρΔx²/(ηΔt_f) is
+    the step's viscous number (it decides how many forced re-solves the 10⁻³ slip needs, docs/ibm.md §3).
+
+    Args:
+        d: grain diameter d [m].
+        resolution: d/Δx [-].
+        sigma_over_d: σ/d [-].
+        interface: "Ro" (l_c = σ) or "Ri" (l_c = 0).
+        forcing: "penalty" or "direct".
+        rho_f: fluid density ρ_f [kg/m³].
+        eta: fluid viscosity η [Pa s].
+        g: gravity g [m/s²].
+        H_i: column height H_i [m].
+        dt_fluid: the scene's time.fluid_step in seconds [s] (penalty forcing without Λ only).
+        penalty_number: Λ of the scene, or None.
+        cfl: C of the direct forcing's step.
+
+    Returns:
+        dx, sigma, contact_length, penalty_time, penalty_number and dt_fluid, all SI.
+    """
+    dx = d / resolution
+    visc = rho_f * dx**2 / eta                       # ρΔx²/η: the viscous time of one cell
+    if forcing == "direct":
+        dt_fluid = cfl * dx / math.sqrt(g * H_i)
+    elif penalty_number is not None:
+        dt_fluid = visc / penalty_number             # τ = Δt_f (seed (1.3))
+    sigma = sigma_over_d * d
+    return {"dx": dx, "sigma": sigma, "contact_length": sigma if interface == "Ro" else 0.0,
+            "penalty_time": dt_fluid, "penalty_number": visc / dt_fluid, "dt_fluid": dt_fluid}
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -37,8 +82,10 @@ class SIValues:
         dx: IBM mesh cell Δx = d/resolution [m], None unless ``fluid.model = "ibm"``.
         sigma: IBM interface half-width σ [m], None unless IBM.
         contact_length: IBM contact length l_c [m] (σ for R_o, 0 for R_i), None unless IBM.
-        penalty_time: IBM penalty time τ = Δt_f [s] (seed (1.3)), None unless IBM.
-        penalty_number: IBM penalty number Λ = ρ_f Δx²/(η τ) [-], None unless IBM.
+        penalty_time: IBM penalty time τ = Δt_f [s] (seed (1.3); unused by the direct forcing), None
+            unless IBM.
+        penalty_number: IBM penalty number Λ = ρ_f Δx²/(η τ) [-] (direct forcing: the step's viscous
+            number ρ_f Δx²/(η Δt_f)), None unless IBM.
     """
 
     d: float
