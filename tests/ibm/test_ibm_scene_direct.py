@@ -79,7 +79,10 @@ def test_bad_direct_forcing_is_refused_by_name(kw, fragment):
 def test_direct_forcing_quick_collapse_one_and_two_ranks(tmp_path, run_mpi):
     # the runner on the direct forcing (IBMModel → IBMFlow(forcing="direct")): the rest checks of the
     # penalty demo (walls carry the buoyant weight, the fluid the buoyancy, to 5 %: the relaxed column's
-    # contact fluctuation) and 2 ranks = 1 rank (Krylov rtol 1e-10, amplified by the DEM over the run)
+    # contact fluctuation) and 2 ranks = 1 rank: the fluid agrees to its Krylov tolerance (1e-10; the first
+    # step's F, T to 1e-7 in tests/ibm/test_ibm_direct.py), which the ≈ 900 stiff-contact DEM sub-steps of
+    # the 8 warm-up + 2 steps amplify to 5.7e-5 d in the positions and 7e-5 in the column's hydrodynamic
+    # force (measured); an inconsistent partition (a ghost grain missed) moves both by O(1)
     runs = {}
     for n in (1, 2):
         out = tmp_path / f"r{n}"
@@ -99,4 +102,6 @@ def test_direct_forcing_quick_collapse_one_and_two_ranks(tmp_path, run_mpi):
         runs[n] = (s, np.load(out / "final_positions.npy"))
     (s1, x1), (s2, x2) = runs[1], runs[2]
     assert s1["fluid_steps"] == s2["fluid_steps"] > 0
-    assert np.abs(x1 - x2).max() < 1e-6 * s1["si"]["d"]
+    assert np.abs(x1 - x2).max() < 1e-3 * s1["si"]["d"]
+    f1, f2 = s1["rest_load"]["hydro_force_y"], s2["rest_load"]["hydro_force_y"]
+    assert abs(f1 / f2 - 1) < 1e-3
