@@ -78,6 +78,8 @@ class CaseResult:
         balance: |ΣF − G|Ω|| / (G|Ω|) for the arrays (0 if not applicable).
         seconds: wall time of the solve (setup excluded).
         ranks: MPI ranks.
+        steps: time steps to the steady state (direct forcing; 0 for a steady solve).
+        step_change: relative change of the value over the last step (direct forcing; 0 otherwise).
     """
 
     d_over_dx: float
@@ -88,6 +90,8 @@ class CaseResult:
     balance: float
     seconds: float
     ranks: int
+    steps: int = 0
+    step_change: float = 0.0
 
     def as_dict(self) -> dict:
         """The fields as a dict."""
@@ -135,10 +139,41 @@ def cylinder_array(c: float, d_over_dx: float, interface: str = "Ro", sigma_over
                       float(abs(F[0, 0] - 1.0)), sec, comm.size)
 
 
+def _march_to_steady(flow, observe, max_steps: int, step_tol: float) -> tuple[float, int, float]:
+    """Step ``flow`` until the observed scalar changes by ≤ step_tol (relative) per step, or max_steps.
+
+    The direct forcing has no steady solve: it reaches the Stokes steady state by time stepping (its f is
+    warm-started from the last step, so the forcing iteration also converges across the steps).
+    Returns (value, steps taken, last relative change).
+    """
+    value, change = observe(), np.inf
+    for n in range(1, max_steps + 1):
+        flow.step()
+        new = observe()
+        change = abs(new - value) / max(abs(new), 1e-300)
+        value = new
+        if n >= 3 and change <= step_tol:
+            return value, n, change
+    return value, max_steps, change
+
+
+def _direct_options(forcing: str, forcing_iterations: int) -> dict:
+    if forcing not in ("penalty", "direct"):
+        raise ValueError(f"forcing = {forcing!r} is out of range: allowed 'penalty' or 'direct'")
+    return ({} if forcing == "penalty" else
+            {"scheme": "fractional", "forcing": "direct", "forcing_iterations": int(forcing_iterations)})
+
+
 def sphere_array(phi: float, d_over_dx: float, interface: str = "Ro", sigma_over_dx: float = 1.0,
                  penalty_number: float = 1000.0, coarse_factor: float | None = None,
-                 comm=None) -> CaseResult:
+                 comm=None, forcing: str = "penalty", forcing_iterations: int = 3, max_steps: int = 400,
+                 step_tol: float = 1e-5) -> CaseResult:
     """Stokes flow through a simple cubic array of spheres (unit cell, periodic), G = e_x.
+
+    ``forcing="penalty"``: the steady penalised solve (MUMPS) with τ = ρΔx²/(ηΛ). ``forcing="direct"``: the
+    fractional step with the direct forcing (k = forcing_iterations, the "half" target) from rest at
+    Δt = ρΔx²/(ηΛ) (Λ = penalty_number, the step's viscous number) until U changes by ≤ step_tol per step
+    (at most max_steps; the steps and the last change are in the result).
 
     Args:
         phi: volume fraction, (0, 0.5].
@@ -149,6 +184,10 @@ def sphere_array(phi: float, d_over_dx: float, interface: str = "Ro", sigma_over
         coarse_factor: None: a uniform dolfinx box mesh; else a periodic gmsh mesh (meshes.refined)
             with Δx in a shell of ±(σ + 2Δx) around the sphere and coarse_factor·Δx away from it.
         comm: MPI communicator.
+        forcing: "penalty" or "direct".
+        forcing_iterations: direct forcing: forced solves per step.
+        max_steps: direct forcing: the most steps to the steady state.
+        step_tol: direct forcing: relative change of U per step that counts as steady.
     """
     import dolfinx_solver  # noqa: F401
     from dolfinx import mesh
@@ -177,26 +216,32 @@ def sphere_array(phi: float, d_over_dx: float, interface: str = "Ro", sigma_over
     flow = IBMFlow(msh, 1.0, 1.0, InterfaceModel.named(interface, sigma_over_dx * h),
                    dt=h**2 / penalty_number, lower=[0, 0, 0], upper=[1, 1, 1],
                    periodic=(True, True, True), pressure_gradient=[1.0, 0.0, 0.0], inertia=False,
-                   prefix=f"sph{int(d_over_dx)}_")
+                   prefix=f"sph{int(d_over_dx)}{forcing[0]}_", **_direct_options(forcing, forcing_iterations))
     flow.set_grains(np.array([[0.5, 0.5, 0.5]]), np.array([radius]))
     t0 = time.perf_counter()
-    flow.solve_steady()
+    steps, change = 0, 0.0
+    if forcing == "penalty":
+        flow.solve_steady()
+    else:
+        _, steps, change = _march_to_steady(flow, lambda: float(flow.mean_velocity()[0]), max_steps, step_tol)
     sec = time.perf_counter() - t0
     F, _ = flow.hydrodynamic_forces(include_rate=False)
     U = flow.mean_velocity()
     ref = ZICK_HOMSY_SC.get(round(phi, 4), sphere_series(phi))
     val = F[0, 0] / (6 * np.pi * radius * U[0])
     return CaseResult(float(2 * radius / h), flow.num_dofs(), float(val), float(ref), float(val / ref - 1),
-                      float(abs(F[0, 0] - 1.0)), sec, comm.size)
+                      float(abs(F[0, 0] - 1.0)), sec, comm.size, steps, float(change))
 
 
 def rotating_sphere(d_over_dx: float, container_ratio: float = 2.0, interface: str = "Ro",
                     sigma_over_dx: float = 1.0, penalty_number: float = 1000.0,
-                    coarse_factor: float = 4.0, comm=None) -> CaseResult:
+                    coarse_factor: float = 4.0, comm=None, forcing: str = "penalty",
+                    forcing_iterations: int = 3, max_steps: int = 400, step_tol: float = 1e-5) -> CaseResult:
     """A sphere (R = 1/4) rotating at Ω = e_z inside a fixed concentric sphere R_c = container_ratio·R.
 
     The mesh (meshes.refined.refined_ball) has Δx = d/(d/Δx) in a shell of ±(σ + 2Δx) around the
-    sphere and coarse_factor·Δx away from it. Returns T_z/(−8πηR³Ω/(1 − (R/R_c)³)).
+    sphere and coarse_factor·Δx away from it. Returns T_z/(−8πηR³Ω/(1 − (R/R_c)³)). ``forcing="direct"``:
+    time-stepped to the steady state as in `sphere_array` (the observed value T_z).
     """
     import dolfinx_solver  # noqa: F401
     from mpi4py import MPI
@@ -216,15 +261,20 @@ def rotating_sphere(d_over_dx: float, container_ratio: float = 2.0, interface: s
                       refinements=[SphereRefinement((0, 0, 0), radius, h, shell=shell, transition=radius)])
     flow = IBMFlow(tm.mesh, 1.0, 1.0, InterfaceModel.named(interface, sigma_over_dx * h),
                    dt=h**2 / penalty_number, noslip=tm.facet_tags.find(tm.tag("outer")), inertia=False,
-                   prefix=f"rot{int(d_over_dx)}_")
+                   prefix=f"rot{int(d_over_dx)}{forcing[0]}_", **_direct_options(forcing, forcing_iterations))
     flow.set_grains(np.zeros((1, 3)), np.array([radius]), omega=np.array([[0.0, 0.0, 1.0]]))
     t0 = time.perf_counter()
-    flow.solve_steady()
+    steps, change = 0, 0.0
+    if forcing == "penalty":
+        flow.solve_steady()
+    else:
+        _, steps, change = _march_to_steady(
+            flow, lambda: float(flow.hydrodynamic_forces(include_rate=False)[1][0, 2]), max_steps, step_tol)
     sec = time.perf_counter() - t0
     _, T = flow.hydrodynamic_forces(include_rate=False)
     ref = -8 * np.pi * radius**3 / (1 - (radius / rc) ** 3)
     return CaseResult(float(d_over_dx), flow.num_dofs(), float(T[0, 2]), float(ref), float(T[0, 2] / ref - 1),
-                      0.0, sec, comm.size)
+                      0.0, sec, comm.size, steps, float(change))
 
 
 # ----------------------------------------------------------------------------------------------------
