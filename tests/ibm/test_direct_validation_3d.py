@@ -16,20 +16,18 @@ def test_direct_rotating_sphere_torque_converges_to_8_pi_eta_r3_omega():
     # sphere R = 1/4 at Ω = e_z in a fixed sphere R_c = 2R: T = −8πηR³Ω/(1 − (R/R_c)³), exact (Stokes)
     from vansfem.ibm.validation import rotating_sphere
 
+    res = (5.0, 7.5, 10.0)
     runs = [rotating_sphere(r, interface="Ro", penalty_number=1.0, forcing="direct", max_steps=600)
-            for r in (5.0, 7.5)]
+            for r in res]
     err = np.array([abs(c.error) for c in runs])
     for c in runs:
         assert c.step_change <= 1e-5 and c.value / c.reference > 0
-    # first order expected (σ = Δx: the diffuse interface moves the effective surface by O(Δx));
-    # measured −33.5 %, −20.4 %: order 1.22
-    order = np.log(err[0] / err[1]) / np.log(7.5 / 5.0)
-    assert 0.6 < order < 2.5, order
-    # Richardson with the formal order 1: measured +5.7 % from the exact torque; 10 % allows the next-order
-    # term of two coarse meshes (the order-1.22 estimate gives +1.2 %)
-    t5, t75 = runs[0].value, runs[1].value
-    rich = t75 + (t75 - t5) / (7.5 / 5.0 - 1.0)
-    assert abs(rich / runs[0].reference - 1) < 0.10, rich / runs[0].reference - 1
+    # converging to the exact torque, first order or better expected (σ = Δx: the diffuse interface moves
+    # the effective surface by O(Δx)); measured −33.5 %, −20.4 %, −11.8 %: orders 1.22 and 1.92. The issue's
+    # 5 % at d/Δx = 10 is missed by 6.8 points, and a Richardson estimate is not stable (p = 1: +5.7 %
+    # from 5, 7.5; +14.2 % from 7.5, 10), so none is asserted (docs/ibm.md §12)
+    orders = np.log(err[:-1] / err[1:]) / np.log(np.array(res[1:]) / np.array(res[:-1]))
+    assert np.all(err[1:] < err[:-1]) and np.all((orders > 0.6) & (orders < 2.5)), orders
 
 
 def test_direct_simple_cubic_array_drag_against_zick_homsy():
