@@ -453,6 +453,8 @@ class IBMModel:
     Walls x = 0, x = L_x and the floor are no-slip, the top y = L_y is traction-free (do-nothing, as the
     mesoscale demo's p = 0 outlet). Δx ≈ d/resolution on every axis (each side in the nearest whole number
     of cells, `SIValues.ibm_cells`); the penalty time τ is the scene's (`SIValues.penalty_time`, τ = Δt_f).
+    ``fluid.forcing = "direct"``: the direct forcing of the fractional step (k = ``fluid.forcing_iterations``,
+    explicit convection) at the convective CFL step of `vansfem.runs.si.ibm_values` (docs/ibm.md §12).
     """
 
     name = "ibm"
