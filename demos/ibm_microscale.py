@@ -58,6 +58,8 @@ parser.add_argument("--end-time", type=float, default=20.0, help="cap of t sqrt(
 parser.add_argument("--checkpoint-every", type=float, default=0.5, help="sqrt(H_i/g) between checkpoints")
 parser.add_argument("--measure", type=int, default=0, help="only this many fluid steps: the cost per step")
 parser.add_argument("--summary-only", action="store_true", help="remake the JSON and figures")
+parser.add_argument("--warmup-steps", type=int, default=None,
+                    help="most fluid steps with the gate closed (default: the runner's 10; --measure: 1)")
 args = parser.parse_args()
 comm = MPI.COMM_WORLD
 out = Path(args.out)
@@ -100,10 +102,11 @@ if args.measure:
     t0 = time.perf_counter()
     folder = out / f"measure_{args.forcing}_{args.resolution:g}"
     s = run_ibm_collapse(ibm_scene, folder,
-                         max_steps=args.measure, warmup_steps=1, snapshot_times=(), progress=False)
+                         max_steps=args.measure, warmup_steps=args.warmup_steps or 1, snapshot_times=(),
+                         progress=False)
     if comm.rank == 0:
         keys = ("n_fluid_dofs", "cells", "n_sub", "dt_fluid", "penalty_number", "forcing",
-                "seconds_per_fluid_step", "interior_slip_median", "n_particles")
+                "seconds_per_fluid_step", "interior_slip_median", "n_particles", "rest_load")
         rec = {k: s.get(k) for k in keys}
         # the last step's wall time: the earlier ones include the BDF1 and BDF2 set-ups (direct forcing:
         # the constant velocity operator and its GAMG hierarchy), made once per run
@@ -121,7 +124,7 @@ ibm_out = out / "ibm"
 if not args.summary_only and not finished(ibm_out):
     resume = ibm_out if (ibm_out / "checkpoint.npz").exists() else None
     run_ibm_collapse(ibm_scene, ibm_out, checkpoint_every=args.checkpoint_every, resume=resume,
-                     snapshot_times=(0.5, 1.0, 2.0, 4.0))
+                     snapshot_times=(0.5, 1.0, 2.0, 4.0), warmup_steps=args.warmup_steps or 10)
     if (ibm_out / "checkpoint.npz").exists() and comm.rank == 0:
         # the run ended (at rest or at the cap): the checkpoint is no longer needed for a resume
         (ibm_out / "checkpoint.npz").unlink()
