@@ -39,6 +39,7 @@ def test_direct_simple_cubic_array_drag_against_zick_homsy():
     # the steady state: the grain carries the whole driving force G|Ω| = 1 (measured 5.8e-6)
     assert c.balance < 1e-4 and c.step_change <= 1e-5
     # the half target's no-slip surface lies inside r_½ = R (the rotating sphere's torque is low too):
-    # K below the reference; measured −9.3 % at d/Δx = 3.72 (and −38 % at 5: not monotone, docs/ibm.md §12),
+    # K below the reference; measured −9.3 % at d/Δx = 3.72 (−38 % at 4.96, −8.2 % at 6.2: not monotone,
+    # docs/ibm.md §12),
     # so the 5 % at d/Δx = 10 is not shown
     assert -0.15 < c.error < 0.0, c.error
