@@ -617,9 +617,11 @@ def run_steps(
         info[2] = 0
         info[4] = 0
         return start, nbr, hist, wp_i, wp_w
+    # np.int64/np.bool_, not the literals 1, 2, True: a literal argument makes numba compile _kick_drift
+    # once per value (Literal[int](1), Literal[int](2)), beside the (int64, bool) one dem/parallel.py calls
     maxd, power = _kick_drift(x, v, w, vpr, wpr, f, tq, mass, inv_m, inv_i, fext, text, beta, udrag,
-                              xref, g, dt, 1, lower, upper, box_len, periodic, has_ext, has_drag, True,
-                              jdrag)
+                              xref, g, dt, np.int64(1), lower, upper, box_len, periodic, has_ext, has_drag,
+                              np.bool_(True), jdrag)
     _add_work(guard, power, dt)
     for s in range(nsteps):
         if maxd > half_skin2:
@@ -656,8 +658,8 @@ def run_steps(
                 info[4] = s + 1
                 return start, nbr, hist, wp_i, wp_w
             maxd, power = _kick_drift(x, v, w, vpr, wpr, f, tq, mass, inv_m, inv_i, fext, text, beta,
-                                      udrag, xref, g, dt, 2, lower, upper, box_len, periodic, has_ext,
-                                      has_drag, True, jdrag)
+                                      udrag, xref, g, dt, np.int64(2), lower, upper, box_len, periodic,
+                                      has_ext, has_drag, np.bool_(True), jdrag)
             _add_work(guard, power, dt)
             if not (maxd < np.inf):
                 info[0] = STATUS_NONFINITE

@@ -1,8 +1,6 @@
 """The dry-collapse demo runs reduced (--quick), ends in its own asserts, and writes what it promises."""
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 from dem.diagnostics import load_timeseries
@@ -11,14 +9,11 @@ from dem.output import read_pvd, read_vtp
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def test_dry_collapse_quick(tmp_path):
+def test_dry_collapse_quick(tmp_path, run_mpi):
     out = tmp_path / "dry"
-    proc = subprocess.run(
-        # the column from the shared cache (keyed by the scene and the packing protocol), as a user runs it
-        [sys.executable, str(ROOT / "demos" / "dry_collapse.py"), "--quick", "--out", str(out)],
-        capture_output=True, text=True, timeout=600, cwd=ROOT,
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
+    # the column from the shared cache (keyed by the scene and the packing protocol), as a user runs it; in
+    # this process (a spawn's start-up is a third of this run's CPU time)
+    proc = run_mpi(ROOT / "demos" / "dry_collapse.py", "--quick", "--out", str(out), n=1, in_process=True)
     summary = json.loads((out / "summary.json").read_text())
     for key in ("runout", "T95", "n_particles", "wall_time_s", "parameters", "phi_i", "status"):
         assert key in summary

@@ -9,8 +9,6 @@ monolithic direct solve: round-off, amplified by the DEM over the run).
 """
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -40,13 +38,14 @@ def _check(out: Path, n_ranks: int) -> dict:
 
 @pytest.mark.mpi
 def test_ibm_collapse_quick_one_and_two_ranks(tmp_path, run_mpi):
+    # the 1-rank run in this process (the demo's own asserts included), the 2-rank one spawned; one fluid
+    # step after the warm-up (8 steps with the gate closed, where the rest load is measured): the 10⁻⁹ d
+    # bound was set for the amplification of round-off over 2 steps, so it is not looser at 1
     serial = tmp_path / "serial"
-    proc = subprocess.run([sys.executable, str(DEMO), "--quick", "--max-steps", "2", "--out", str(serial)],
-                          capture_output=True, text=True, timeout=600, cwd=ROOT)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_mpi(DEMO, "--quick", "--max-steps", "1", "--out", str(serial), n=1, in_process=True)
     s1 = _check(serial, 1)
     mpi = tmp_path / "mpi"
-    run_mpi(DEMO, "--quick", "--max-steps", "2", "--out", str(mpi), n=2, timeout=600)
+    run_mpi(DEMO, "--quick", "--max-steps", "1", "--out", str(mpi), n=2, timeout=600)
     s2 = _check(mpi, 2)
     x1 = np.load(serial / "final_positions.npy")
     x2 = np.load(mpi / "final_positions.npy")

@@ -53,12 +53,11 @@ def _check(out: Path, n_ranks: int) -> dict:
 
 
 @pytest.fixture(scope="module")
-def serial_quick(tmp_path_factory) -> Path:
-    """The quick demo on one rank, run once for the module (its checks and the 2-rank comparison)."""
+def serial_quick(tmp_path_factory, run_mpi) -> Path:
+    """The quick demo on one rank, in this process, run once for the module (its checks and the 2-rank
+    comparison)."""
     out = tmp_path_factory.mktemp("quick") / "serial"
-    proc = subprocess.run([sys.executable, str(DEMO), "--quick", "--out", str(out)],
-                          capture_output=True, text=True, timeout=900, cwd=ROOT)
-    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    run_mpi(DEMO, "--quick", "--out", str(out), n=1, in_process=True)
     return out
 
 

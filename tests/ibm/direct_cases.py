@@ -71,13 +71,13 @@ def transient(iterations=(1, 3, 10), convection: str = "explicit", n: int = 24, 
     return out
 
 
-def transient_implicit() -> dict:
-    return transient(iterations=(3,), convection="implicit")
+def transient_implicit(steps: int = 4) -> dict:
+    return transient(iterations=(3,), convection="implicit", steps=steps)
 
 
-def transient_tol() -> dict:
+def transient_tol(steps: int = 3) -> dict:
     """Anderson iterations until the forced-node residual is 5·10⁻⁴ of |U| (at most 40 solves)."""
-    return transient(iterations=(40,), tol=5e-4, steps=3)
+    return transient(iterations=(40,), tol=5e-4, steps=steps)
 
 
 def transient_multidirect() -> dict:
@@ -90,8 +90,8 @@ def transient_blendtarget() -> dict:
     return transient(iterations=(3,), target="blend", steps=2)
 
 
-def transient_blend() -> dict:
-    return transient(iterations=(1,), blend=True)
+def transient_blend(steps: int = 4) -> dict:
+    return transient(iterations=(1,), blend=True, steps=steps)
 
 
 def ringing(steps: int = 8, dts=(0.02, 0.01, 0.005), T: float = 0.16) -> dict:

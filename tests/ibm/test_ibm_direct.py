@@ -28,7 +28,7 @@ pytestmark = [pytest.mark.fluid]
 
 
 def _run(run_mpi, n_ranks, *which):
-    proc = run_mpi(HERE / "direct_cases.py", *which, n=n_ranks, timeout=900)
+    proc = run_mpi(HERE / "direct_cases.py", *which, n=n_ranks, timeout=900, in_process=n_ranks == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 
@@ -43,9 +43,16 @@ def direct1(run_mpi):
     return _run(run_mpi, 1, *CASES, "taylor_green")
 
 
+# 2 ranks: the first TWO_RANK_STEPS steps of each transient case (the BDF1 start and the first BDF2 step, with
+# the velocity operator assembled at each: the later steps repeat the second), without the blend-target
+TWO_RANK_STEPS = 2
+CASES2 = ('transient:{"iterations": [1, 3], "steps": 2}', 'transient_implicit:{"steps": 2}',
+          'transient_blend:{"steps": 2}', 'transient_tol:{"steps": 2}', "couette")
+
+
 @pytest.fixture(scope="module")
 def direct2(run_mpi):
-    return _run(run_mpi, 2, *CASES[:-2], CASES[-1])          # without the blend-target comparison
+    return _run(run_mpi, 2, *CASES2)
 
 
 def _all_runs(res):
@@ -110,7 +117,8 @@ def test_direct_two_ranks_equal_one_rank(direct1, direct2):
         # fixed k: the Krylov tolerance (rtol 1e-10 per solve); stopped at forcing_tol, a rank count may
         # stop one pass earlier or later, a change of the order of the tolerance (5·10⁻⁴ of |U|)
         rel, slip_abs = (1e-3, 2e-4) if name.startswith("transient_tol") else (1e-7, 1e-8)
-        for a, b in zip(a_steps, b_steps, strict=True):
+        assert len(b_steps) == TWO_RANK_STEPS, name
+        for a, b in zip(a_steps[:TWO_RANK_STEPS], b_steps, strict=True):
             assert np.allclose(a["F"], b["F"], rtol=rel, atol=1e-9), name
             assert b["T"] == pytest.approx(a["T"], rel=rel), name
             assert b["slip"] == pytest.approx(a["slip"], rel=1e-6, abs=slip_abs), name

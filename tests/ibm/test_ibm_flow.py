@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.fluid]
 
 
 def _run(run_mpi, n_ranks, *which):
-    proc = run_mpi(HERE / "ibm_cases.py", *which, n=n_ranks, timeout=600)
+    proc = run_mpi(HERE / "ibm_cases.py", *which, n=n_ranks, timeout=600, in_process=n_ranks == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 

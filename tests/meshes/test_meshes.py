@@ -128,7 +128,7 @@ if MPI.COMM_WORLD.rank == 0:
 def test_meshes_on_two_ranks_equal_one(run_mpi, tmp_path):
     script = tmp_path / "mesh_mpi.py"
     script.write_text(MPI_SCRIPT)
-    one = json.loads(run_mpi(script, n=1).stdout.strip().splitlines()[-1])
+    one = json.loads(run_mpi(script, n=1, in_process=True).stdout.strip().splitlines()[-1])
     two = json.loads(run_mpi(script, n=2).stdout.strip().splitlines()[-1])
     for name in one:
         assert one[name]["cells"] == two[name]["cells"]

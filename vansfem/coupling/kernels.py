@@ -95,8 +95,9 @@ def _jacobian(c, xi, geom_x, geom_dofs, Cg, Eg, mg, dmg, N, dN, J, xphys):
     """Geometry map of cell c at ξ: x(ξ) into xphys and J = ∂x/∂ξ into J."""
     gdim = geom_x.shape[1]
     tdim = Eg.shape[1]
-    _monomials(Eg, xi, mg, dmg, True)
-    _basis(Cg, mg, dmg, N, dN, True)
+    # np.bool_, not True/False: a literal makes numba compile one more specialisation per value
+    _monomials(Eg, xi, mg, dmg, np.bool_(True))
+    _basis(Cg, mg, dmg, N, dN, np.bool_(True))
     for a in range(gdim):
         xphys[a] = 0.0
         for d in range(tdim):
@@ -395,8 +396,8 @@ def cell_scatter(cells, xi_all, mask, E, C, dofs, q, F):
         if not mask[i]:
             continue
         c = cells[i]
-        _monomials(E, xi_all[i], m, dm, False)
-        _basis(C, m, dm, psi, dpsi, False)
+        _monomials(E, xi_all[i], m, dm, np.bool_(False))
+        _basis(C, m, dm, psi, dpsi, np.bool_(False))
         s = 0.0
         for j in range(nd):
             s += psi[j]
@@ -423,8 +424,8 @@ def cell_gather(cells, xi_all, mask, E, C, dofs, F, G):
         if not mask[i]:
             continue
         c = cells[i]
-        _monomials(E, xi_all[i], m, dm, False)
-        _basis(C, m, dm, psi, dpsi, False)
+        _monomials(E, xi_all[i], m, dm, np.bool_(False))
+        _basis(C, m, dm, psi, dpsi, np.bool_(False))
         s = 0.0
         for j in range(nd):
             s += psi[j]
