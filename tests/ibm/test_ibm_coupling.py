@@ -18,7 +18,7 @@ pytestmark = [pytest.mark.fluid]
 
 
 def _run(run_mpi, *args):
-    proc = run_mpi(HERE / "settling_case.py", *map(str, args), n=1, timeout=1800)
+    proc = run_mpi(HERE / "settling_case.py", *map(str, args), n=1, in_process=True)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 

@@ -20,7 +20,7 @@ pytestmark = pytest.mark.fluid
 
 
 def _run(run_mpi, n_ranks):
-    proc = run_mpi(HERE / "periodic_flows.py", "4", n=n_ranks, timeout=300)
+    proc = run_mpi(HERE / "periodic_flows.py", "4", n=n_ranks, timeout=300, in_process=n_ranks == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 

@@ -32,7 +32,8 @@ pytestmark = [pytest.mark.fluid]
 
 
 def _run(run_mpi, n_ranks, *args):
-    proc = run_mpi(HERE / "axisym_settling_case.py", *map(str, args), n=n_ranks, timeout=900)
+    proc = run_mpi(HERE / "axisym_settling_case.py", *map(str, args), n=n_ranks, timeout=900,
+                   in_process=n_ranks == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 

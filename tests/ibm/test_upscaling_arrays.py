@@ -68,7 +68,7 @@ def test_random_packing_has_no_overlap_and_the_requested_count(phi):
 
 
 def _cases(run_mpi, n):
-    proc = run_mpi(HERE / "upscaling_cases.py", n=n, timeout=300)
+    proc = run_mpi(HERE / "upscaling_cases.py", n=n, timeout=300, in_process=n == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 

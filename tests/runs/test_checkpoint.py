@@ -12,6 +12,8 @@ cut column L_i = 6 d, a = 0.5, L_z = 3 d of tests/runs/test_cut_column.py, a few
 checkpoint in the middle.
 """
 
+import contextlib
+import io
 import json
 import os
 import signal
@@ -81,6 +83,17 @@ def _run(*args: str, mpi: int = 0, timeout: float = 600) -> subprocess.Completed
     return subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT, env=env)
 
 
+def _cli(*args: str) -> subprocess.CompletedProcess:
+    """``vansfem run --no-progress args`` in this process (`vansfem.runs.cli.main`): its exit status and
+    what it printed, as `_run` gives them, without a spawn's start-up (python, vansfem: ≈ 2 CPU-s)."""
+    from vansfem.runs.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["run", "--no-progress", *args])
+    return subprocess.CompletedProcess(["vansfem", "run", *args], code, out.getvalue(), err.getvalue())
+
+
 def _stop_with_signal(scene: Path, out: Path, sig: int, rows: int) -> tuple[subprocess.Popen, str]:
     """Start ``vansfem run scene --out out``, send ``sig`` once its time series has ``rows`` lines."""
     proc = subprocess.Popen(_cmd(str(scene), "--out", str(out)), cwd=ROOT, stdout=subprocess.PIPE,
@@ -146,13 +159,14 @@ def _interrupt_and_resume(tmp_path: Path, kind: str) -> tuple[Path, Path]:
 def test_resumed_dry_run_ends_equal_to_the_uninterrupted_one(tmp_path):
     scene = _scene(tmp_path, 1.0)
     full = tmp_path / "full"
-    proc = _run(str(scene), "--out", str(full), "--checkpoint-every", "0.4")
+    # the command line in this process (a spawned `vansfem run --resume` is the signal test's)
+    proc = _cli(str(scene), "--out", str(full), "--checkpoint-every", "0.4")
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (full / CHECKPOINT_NAME).exists()           # the last one, written at t√(g/H_i) ≈ 0.8
     # a copy of the folder as it was at the checkpoint: resume it alone (no scene file given)
     resumed = tmp_path / "resumed"
     subprocess.run(["cp", "-r", str(full), str(resumed)], check=True)
-    proc = _run("--resume", str(resumed))
+    proc = _cli("--resume", str(resumed))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "resumed from" in proc.stdout
     _same_run(full, resumed)
@@ -175,7 +189,7 @@ def test_a_signal_writes_a_checkpoint_and_the_run_resumes(tmp_path, sig, code):
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert (stopped / "status").read_text().strip() == "finished"
     full = tmp_path / "full"
-    assert _run(str(scene), "--out", str(full)).returncode == 0
+    assert _cli(str(scene), "--out", str(full)).returncode == 0      # the uninterrupted run, in this process
     _same_run(full, stopped)
 
 
@@ -199,13 +213,13 @@ def test_resumed_dry_run_on_two_ranks(tmp_path):
 
 
 def test_resume_needs_a_readable_checkpoint(tmp_path):
-    proc = _run("--resume", str(tmp_path))
+    proc = _cli("--resume", str(tmp_path))
     assert proc.returncode == 1
     assert proc.stderr.strip() == (
         f"vansfem: run failed: no checkpoint in '{tmp_path}' (expected {CHECKPOINT_NAME}; write one with "
         "vansfem run SCENE --checkpoint-every T)")
     (tmp_path / CHECKPOINT_NAME).write_bytes(b"not an npz")
-    proc = _run("--resume", str(tmp_path))
+    proc = _cli("--resume", str(tmp_path))
     assert proc.returncode == 1 and "Traceback" not in proc.stderr
     path = tmp_path / CHECKPOINT_NAME
     assert proc.stderr.startswith(f"vansfem: run failed: checkpoint '{path}' cannot be read")
