@@ -23,6 +23,16 @@ def small(phi, rough):
                       rough_floor=rough)
 
 
+def smallest(phi, rough):
+    # the smallest column the protocol prepares (L_i/d = 8, H_i/d = 6, L_z/d = 3), with its own stiffness
+    # contact(H=SMALLEST_H): for the properties that do not depend on the size (reproducibility, the
+    # unreachable target); measured 1.1 CPU-s to prepare at φ_i = 0.58 against 2.8 s for small()
+    return ColumnSpec(length=8, aspect_ratio=0.75, depth=3, phi=phi, diameter=D, seed=1, rough_floor=rough)
+
+
+SMALLEST_H = 6 * D
+
+
 @pytest.fixture(scope="module")
 def columns(tmp_path_factory):
     folder = tmp_path_factory.mktemp("columns")
@@ -58,9 +68,9 @@ def test_looser_column_has_fewer_contacts(columns):
     assert cols[0.58].coordination < cols[0.61].coordination
 
 
-def test_same_seed_same_column_and_same_trajectory(columns):
-    col = columns[0][0.58]
-    again = prepare_column(col.spec, contact(), cache=False)
+def test_same_seed_same_column_and_same_trajectory():
+    col = prepare_column(smallest(0.58, True), contact(H=SMALLEST_H), cache=False)
+    again = prepare_column(col.spec, contact(H=SMALLEST_H), cache=False)
     np.testing.assert_array_equal(again.state.x, col.state.x)
     np.testing.assert_array_equal(again.state.radius, col.state.radius)
     assert again.phi == col.phi and again.history == col.history
@@ -71,7 +81,7 @@ def test_same_seed_same_column_and_same_trajectory(columns):
         st = ParticleState.from_arrays(np.vstack([xf, col.state.x]), np.concatenate([rf, col.state.radius]),
                                        np.concatenate([np.full(rf.size, 2.5e9), col.state.density]))
         dom = Domain.box([0, 0, 0], [3 * spec.L_i, 3 * spec.height, spec.L_z], periodic=(False, False, True))
-        sim = Simulation(st, contact(), dom)
+        sim = Simulation(st, contact(H=SMALLEST_H), dom)
         fixed = FixedGrains(sim, np.arange(rf.size), np.array([0.0, -9.81, 0.0]))
         for _ in range(3):
             sim.step(100)
@@ -99,7 +109,7 @@ def test_cache_returns_the_same_column(columns):
 def test_unreachable_target_is_reported():
     # with mu_p = 0.05 a column at rest is much denser than 0.55 (frictionless ~0.64)
     with pytest.raises(RuntimeError, match=r"phi_i = 0.55 not reached.*reached \["):
-        prepare_column(small(0.55, False), contact(mu=0.05), cache=False,
+        prepare_column(smallest(0.55, False), contact(mu=0.05, H=SMALLEST_H), cache=False,
                        options={"max_iterations": 1})
 
 
