@@ -25,8 +25,11 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 # MPICH ranks busy-poll while they wait (in a barrier, a reduction, a receive): with 2 ranks on 2 cores beside
 # another xdist worker, a waiting rank burns a core that the working one needs. MPIR_CVAR_ENABLE_HEAVY_YIELD
 # makes the progress loop's periodic yield a nanosleep instead of a sched_yield, so a waiting rank sleeps.
-# Measured (MPICH 5.0.2, ch4): `mpiexec -n 2` with rank 1 waiting 8 s in a barrier costs 7.4 CPU-s above the
-# bare start-up by default and 0.6 CPU-s with it; tests/ibm/test_ibm_flow.py -k two_ranks 28.6 -> 21.6 CPU-s.
+# Measured (MPICH 5.0.2, ch4, user + sys of `/usr/bin/time mpiexec -n 2 python -c "import time; from mpi4py
+# import MPI; c = MPI.COMM_WORLD; c.rank or time.sleep(8); c.barrier()"`): 7.4 CPU-s above the bare start-up
+# by default, 0.6 with it; `pytest -p no:xdist tests/ibm/test_ibm_flow.py -k two_ranks`: 28.6 -> 21.6 CPU-s.
+# The price is latency: a lone small allreduce took 200-230 µs against 90-190 µs by default, on the loaded
+# 2-core machine (load 9), where busy-polling ranks were also seen to take 1.2 ms per allreduce.
 # Every spawned `mpiexec` inherits it; the results are unchanged (it only changes how a rank waits).
 os.environ.setdefault("MPIR_CVAR_ENABLE_HEAVY_YIELD", "1")
 
