@@ -155,10 +155,12 @@ def rest() -> dict:
     return {"umax": umax, "gdt": 9.81 * 0.01, "traction": bool(fl._has_traction)}
 
 
-def couette() -> dict:
+def couette(dt: float = 0.05, steps: int = 80) -> dict:
     """Plane Couette flow, periodic in x, u = 0 at y = 0 and u = U e_x at y = 1 (velocity_bcs), from rest.
 
-    The steady state u = U y e_x (quadratic-exact for P2) is reached to e^{−π²νt} ≈ 10⁻¹⁷ at t = 4.
+    The steady state u = U y e_x (quadratic-exact for P2) is reached to e^{−π²νt} ≈ 10⁻¹⁷ at t = 4 (Δt = 0.05,
+    80 steps). With Δt = 0.1 the BDF2 root of the slowest mode (z = −π²νΔt ≈ −1) has |r| = (0.5/(1.5 − z))^½
+    ≈ 0.45, so 40 steps leave ≈ 10⁻¹⁴ of it: the same steady state.
     """
     n = 8
     msh = mesh.create_unit_square(comm, n, n, diagonal=mesh.DiagonalType.crossed)
@@ -166,10 +168,10 @@ def couette() -> dict:
     bottom = mesh.locate_entities_boundary(msh, 1, lambda x: np.isclose(x[1], 0))
     top = mesh.locate_entities_boundary(msh, 1, lambda x: np.isclose(x[1], 1))
     U = 0.7
-    fl = IBMFlow(msh, 1.0, 1.0, InterfaceModel.ro(1.0 / n), dt=0.05, lower=[0, 0], upper=[1, 1],
+    fl = IBMFlow(msh, 1.0, 1.0, InterfaceModel.ro(1.0 / n), dt=dt, lower=[0, 0], upper=[1, 1],
                  periodic=(True, False), noslip=bottom, velocity_bcs=[(top, (U, 0.0))], inertia=True,
                  scheme="fractional", prefix="couette_")
-    for _ in range(80):
+    for _ in range(steps):
         fl.step()
     ue = fem.Function(fl.V)
     ue.interpolate(lambda x: np.vstack([U * x[1], 0 * x[1]]))
@@ -180,6 +182,7 @@ if __name__ == "__main__":
     which = sys.argv[1:] or ["taylor_green", "cylinder", "transient", "rest"]
     res = {"ranks": comm.size}
     for name in which:
-        res[name] = globals()[name]()
+        fn, _, arg = name.partition(":")           # name or name:{json keyword arguments}
+        res[fn] = globals()[fn](**(json.loads(arg) if arg else {}))
     if comm.rank == 0:
         print("RESULT " + json.dumps(res))

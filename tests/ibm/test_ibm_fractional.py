@@ -39,7 +39,10 @@ def quick(run_mpi):
 
 @pytest.fixture(scope="module")
 def quick2(run_mpi):
-    return _run(run_mpi, 2, "transient", "transient_explicit", "rest", "couette")
+    # the Couette flow to the same t = 4 in 40 steps of Δt = 0.1 (fractional_cases.couette: the slowest mode
+    # is left at 1e-14); 1 rank, measured: rel_l2 = 4.9e-11 (80 × 0.05) and 6.6e-11 (40 × 0.1), the solver's
+    # floor, against the bound 1e-8. The 2-rank Couette run was ~60 % of this spawn's CPU time.
+    return _run(run_mpi, 2, "transient", "transient_explicit", "rest", 'couette:{"dt": 0.1, "steps": 40}')
 
 
 def _order(dt, err):
