@@ -37,6 +37,8 @@ def _check(out: Path, n_ranks: int) -> dict:
 
 
 @pytest.mark.mpi
+# the quick run's record interval is its fluid step, 0.113 √(H_i/g): the driver says so (run in this process)
+@pytest.mark.filterwarnings("ignore:the record interval is one step:RuntimeWarning")
 def test_ibm_collapse_quick_one_and_two_ranks(tmp_path, run_mpi):
     # the 1-rank run in this process (the demo's own asserts included), the 2-rank one spawned; one fluid
     # step after the warm-up (8 steps with the gate closed, where the rest load is measured): the 10⁻⁹ d
