@@ -22,16 +22,14 @@ import pytest
 for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
-# MPICH ranks busy-poll while they wait (in a barrier, a reduction, a receive): with 2 ranks on 2 cores beside
-# another xdist worker, a waiting rank burns a core that the working one needs. MPIR_CVAR_ENABLE_HEAVY_YIELD
-# makes the progress loop's periodic yield a nanosleep instead of a sched_yield, so a waiting rank sleeps.
-# Measured (MPICH 5.0.2, ch4, user + sys of `/usr/bin/time mpiexec -n 2 python -c "import time; from mpi4py
-# import MPI; c = MPI.COMM_WORLD; c.rank or time.sleep(8); c.barrier()"`): 7.4 CPU-s above the bare start-up
-# by default, 0.6 with it; `pytest -p no:xdist tests/ibm/test_ibm_flow.py -k two_ranks`: 28.6 -> 21.6 CPU-s.
-# The price is latency: a lone small allreduce took 200-230 µs against 90-190 µs by default, on the loaded
-# 2-core machine (load 9), where busy-polling ranks were also seen to take 1.2 ms per allreduce.
-# Every spawned `mpiexec` inherits it; the results are unchanged (it only changes how a rank waits).
-os.environ.setdefault("MPIR_CVAR_ENABLE_HEAVY_YIELD", "1")
+# MPICH ranks busy-poll while they wait. MPIR_CVAR_ENABLE_HEAVY_YIELD=1 (a nanosleep instead of a sched_yield
+# in the progress loop) is deliberately NOT set: it helps long waits and hurts short ones, which most 2-rank
+# cases are. Measured (MPICH 5.0.2, ch4, user + sys, 2-core machine shared with other jobs, load 3-4):
+# rank 1 waiting 8 s in a barrier (`mpiexec -n 2 python -c "import time; from mpi4py import MPI;
+# c = MPI.COMM_WORLD; c.rank or time.sleep(8); c.barrier()"`) 8.4 CPU-s by default, 3.0 with it; but the
+# 2-rank direct-forcing cases of tests/ibm/test_ibm_direct.py (`mpiexec -n 2 python tests/ibm/direct_cases.py`
+# with its CASES2) 23-34 CPU-s in 19-42 s by default, 43-45 CPU-s in 83 s with it (26 CPU-s in 46 s with
+# MPIR_CVAR_POLLS_BEFORE_YIELD=100000 too).
 
 ROOT = Path(__file__).resolve().parents[1]
 
