@@ -12,7 +12,8 @@ ROOT = Path(__file__).resolve().parents[2]
 def test_dry_collapse_quick(tmp_path, run_mpi):
     out = tmp_path / "dry"
     # the column from the shared cache (keyed by the scene and the packing protocol), as a user runs it; in
-    # this process, without a spawn's start-up (measured: this module 11.8 -> 9.4 CPU-s)
+    # this process: in an xdist worker that has imported vansfem already, no spawn's start-up (`python -c
+    # "import dolfinx_solver, dolfinx, vansfem.runs.driver"`: 1.8 CPU-s); alone, this module costs the same
     proc = run_mpi(ROOT / "demos" / "dry_collapse.py", "--quick", "--out", str(out), n=1, in_process=True)
     summary = json.loads((out / "summary.json").read_text())
     for key in ("runout", "T95", "n_particles", "wall_time_s", "parameters", "phi_i", "status"):
