@@ -26,7 +26,8 @@ pytestmark = [pytest.mark.fluid]
 
 
 def _run(run_mpi, n_ranks, *which):
-    proc = run_mpi(HERE / "fractional_cases.py", *which, n=n_ranks, timeout=900)
+    proc = run_mpi(HERE / "fractional_cases.py", *which, n=n_ranks, timeout=900,
+                   in_process=n_ranks == 1)
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]
     return json.loads(line[len("RESULT "):])
 
@@ -38,7 +39,10 @@ def quick(run_mpi):
 
 @pytest.fixture(scope="module")
 def quick2(run_mpi):
-    return _run(run_mpi, 2, "transient", "transient_explicit", "rest", "couette")
+    # the Couette flow to the same t = 4 in 40 steps of Δt = 0.1 (fractional_cases.couette: the slowest mode
+    # is left at 1e-14); 1 rank, measured: rel_l2 = 4.9e-11 (80 × 0.05) and 6.6e-11 (40 × 0.1), the solver's
+    # floor, against the bound 1e-8. The 2-rank Couette run was ~60 % of this spawn's CPU time.
+    return _run(run_mpi, 2, "transient", "transient_explicit", "rest", 'couette:{"dt": 0.1, "steps": 40}')
 
 
 def _order(dt, err):
