@@ -533,12 +533,7 @@ class VANSDEMCoupling:
         if self._explicit:
             self._explicit_force(fields)
         # 3. the fluid step
-        info = solver.step(dt_fluid)
-        self.timings["fluid_assembly"] += info.assemble_time
-        self.timings["fluid_solve"] += info.solve_time
-        u_new, gp_new = self._fluid_at_particles()
-        if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(gp_new))):
-            raise CouplingUnstable(f"non-finite fluid velocity or pressure at t = {solver.t:.6g} s")
+        info, u_new, gp_new = self._fluid_step(dt_fluid)
         # 4. the ledger and the correction owed to the particles
         t0 = time.perf_counter()
         loss = dt_fluid * (self._integral(self._drag_forms) - self._integral(self._force_forms))
@@ -608,12 +603,7 @@ class VANSDEMCoupling:
             solver.pressure_weight.x.array[:] = 0.0
             solver.force.x.array[:] = 0.0
         # 3. the fluid step with the grains' response folded into the implicit drag
-        info = solver.step(dt_fluid)
-        self.timings["fluid_assembly"] += info.assemble_time
-        self.timings["fluid_solve"] += info.solve_time
-        u_new, gp_new = self._fluid_at_particles()
-        if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(gp_new))):
-            raise CouplingUnstable(f"non-finite fluid velocity or pressure at t = {solver.t:.6g} s")
+        info, u_new, gp_new = self._fluid_step(dt_fluid)
         # 4. the grains' velocity follows the new fluid: v_i += s_i (ũ_i^{n+1} − ũ_i^n), and in model A the
         # response to the new pressure force, (s'_i/β'_i) ΔF_i with ΔF_i = −V_i Δ(∇p)~_i; the ledger
         t0 = time.perf_counter()
@@ -671,6 +661,21 @@ class VANSDEMCoupling:
         mine = {**sim.stats(), "n_visitors": 0 if ex is None else ex.n_visitors,
                 "n_rebalances": self.n_rebalances, "timings_s": dict(self.timings)}
         return {"per_rank": self._comm.allgather(mine)}
+
+    def _fluid_step(self, dt_fluid: float) -> tuple[Any, np.ndarray, np.ndarray]:
+        """The fluid step to t + Δt_f, timed, and the new ũ_i and (∇p)~_i at the grains.
+
+        Raises:
+            CouplingUnstable: a non-finite fluid velocity or pressure gradient at a grain.
+        """
+        solver = self.solver
+        info = solver.step(dt_fluid)
+        self.timings["fluid_assembly"] += info.assemble_time
+        self.timings["fluid_solve"] += info.solve_time
+        u_new, gp_new = self._fluid_at_particles()
+        if not (np.all(np.isfinite(u_new)) and np.all(np.isfinite(gp_new))):
+            raise CouplingUnstable(f"non-finite fluid velocity or pressure at t = {solver.t:.6g} s")
+        return info, u_new, gp_new
 
     def _explicit_force(self, fields) -> None:
         """Explicit drag: the fluid gets f = Σ_i K_i β_i (v̄_i − ũ_i^n) (B_v of the relative velocity), no β.
