@@ -429,6 +429,26 @@ def lu_survey() -> dict:
     return out
 
 
+def _moving_column(x: Any, t: float) -> Any:
+    """φ/0.58 of the 3D cases' column (run_case's column), its edge moving 0.01 m per 1 ms step."""
+    import numpy as np
+
+    w = 0.05
+    return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
+
+
+def _set_column_fields(s: Any, t: float, eta: float, d: float) -> None:
+    """ε = 1 − φ, β of (3.1) with ξ = 2, and ⟨v⟩ = −0.01 m/s φ/0.58 ŷ of the moving column at time t."""
+    import numpy as np
+
+    from vansfem.vans.closures import drag_lacaze
+
+    s.set_particle_fields(
+        eps=lambda x: 1.0 - 0.58 * _moving_column(x, t),
+        beta=lambda x: drag_lacaze(0.58 * _moving_column(x, t), eta, d, xi=2.0),
+        vp=lambda x: np.vstack([np.zeros_like(x[0]), -0.01 * _moving_column(x, t), np.zeros_like(x[0])]))
+
+
 def run_3d(n: int, steps: int, configs: list[str]) -> dict:
     """The 3D closed box of run_case with the iterative solver; configurations step in turn."""
     import numpy as np
@@ -436,7 +456,6 @@ def run_3d(n: int, steps: int, configs: list[str]) -> dict:
 
     from meshes.box import box_mesh
     from vansfem.vans.boundary import NoSlip
-    from vansfem.vans.closures import drag_lacaze
     from vansfem.vans.solver import VANSSolver
 
     tm = box_mesh(MPI.COMM_WORLD, [n] * 3)
@@ -449,20 +468,13 @@ def run_3d(n: int, steps: int, configs: list[str]) -> dict:
             eta=eta, gravity=(0.0, -9.81, 0.0), convection=c["convection"], solver="iterative",
             quadrature_degree=5 if c["fixed_degree"] else None, reuse_preconditioner=c["reuse"])
 
-    def column(x, t):   # the column of run_case, its edge moving 0.01 m per 1 ms step
-        w = 0.05
-        return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
-
     for s in solvers.values():
-        s.initialise(eps=lambda x: 1.0 - 0.58 * column(x, 0.0))
+        s.initialise(eps=lambda x: 1.0 - 0.58 * _moving_column(x, 0.0))
     rec = {k: {"cpu": [], "wall": [], "its": []} for k in solvers}
     for k in range(steps):
         t = (k + 1) * dt
         for name, s in solvers.items():
-            s.set_particle_fields(
-                eps=lambda x, t=t: 1.0 - 0.58 * column(x, t),
-                beta=lambda x, t=t: drag_lacaze(0.58 * column(x, t), eta, d, xi=2.0),
-                vp=lambda x, t=t: np.vstack([np.zeros_like(x[0]), -0.01 * column(x, t), np.zeros_like(x[0])]))
+            _set_column_fields(s, t, eta, d)
             c0, w0 = time.process_time(), time.perf_counter()
             info = s.step(dt)
             rec[name]["cpu"].append(time.process_time() - c0)
@@ -488,7 +500,6 @@ def run_3d_open(n: int, steps: int = 3) -> dict:
 
     from meshes.box import box_mesh
     from vansfem.vans.boundary import FreeSlip, NoSlip, Pressure
-    from vansfem.vans.closures import drag_lacaze
     from vansfem.vans.solver import VANSSolver
 
     tm = box_mesh(MPI.COMM_WORLD, [n] * 3)
@@ -497,18 +508,11 @@ def run_3d_open(n: int, steps: int = 3) -> dict:
            FreeSlip("front")]
     s = VANSSolver(tm, bcs, rho=1000.0, eta=eta, gravity=(0.0, -9.81, 0.0), solver="iterative")
 
-    def column(x, t):
-        w = 0.05
-        return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
-
-    s.initialise(eps=lambda x: 1.0 - 0.58 * column(x, 0.0))
+    s.initialise(eps=lambda x: 1.0 - 0.58 * _moving_column(x, 0.0))
     its, cpu = [], []
     for k in range(steps):
         t = (k + 1) * dt
-        s.set_particle_fields(
-            eps=lambda x, t=t: 1.0 - 0.58 * column(x, t),
-            beta=lambda x, t=t: drag_lacaze(0.58 * column(x, t), eta, d, xi=2.0),
-            vp=lambda x, t=t: np.vstack([np.zeros_like(x[0]), -0.01 * column(x, t), np.zeros_like(x[0])]))
+        _set_column_fields(s, t, eta, d)
         c0 = time.process_time()
         its.append(int(sum(s.step(dt).linear_iterations)))
         cpu.append(time.process_time() - c0)
@@ -520,13 +524,11 @@ def run_3d_open(n: int, steps: int = 3) -> dict:
 
 def fieldsplit_diagnostic(n: int, steps: int = 3) -> dict:
     """Krylov iterations of the 3D case with exact solves in place of each approximate block."""
-    import numpy as np
     from mpi4py import MPI
 
     from meshes.box import box_mesh
     from vansfem.vans import petsc_options
     from vansfem.vans.boundary import NoSlip
-    from vansfem.vans.closures import drag_lacaze
     from vansfem.vans.solver import VANSSolver
 
     lu = {"pc_factor_mat_solver_type": "mumps"}
@@ -540,23 +542,16 @@ def fieldsplit_diagnostic(n: int, steps: int = 3) -> dict:
     tm = box_mesh(MPI.COMM_WORLD, [n] * 3)
     eta, d, dt = 1e-3, 1e-3, 1e-3
 
-    def column(x, t):
-        w = 0.05
-        return 0.25 * (1 - np.tanh((x[0] - 0.5 - 10.0 * t) / w)) * (1 - np.tanh((x[1] - 0.5) / w))
-
     out = {}
     for name, extra in variants.items():
         s = VANSSolver(tm, [NoSlip(k) for k in ("left", "right", "bottom", "top", "back", "front")],
                        rho=1000.0, eta=eta, gravity=(0.0, -9.81, 0.0),
                        solver={**petsc_options.named("iterative"), **extra})
-        s.initialise(eps=lambda x: 1.0 - 0.58 * column(x, 0.0))
+        s.initialise(eps=lambda x: 1.0 - 0.58 * _moving_column(x, 0.0))
         its = []
         for k in range(steps):
             t = (k + 1) * dt
-            s.set_particle_fields(
-                eps=lambda x, t=t: 1.0 - 0.58 * column(x, t),
-                beta=lambda x, t=t: drag_lacaze(0.58 * column(x, t), eta, d, xi=2.0),
-                vp=lambda x, t=t: np.vstack([np.zeros_like(x[0]), -0.01 * column(x, t), np.zeros_like(x[0])]))
+            _set_column_fields(s, t, eta, d)
             its.append(int(sum(s.step(dt).linear_iterations)))
         out[name] = {"dofs": s.num_dofs, "krylov_iterations": its}
         s.destroy()
