@@ -441,7 +441,7 @@ class VANSDEMCoupling:
             n_sub = self.n_sub
         elif not (isinstance(n_sub, int | np.integer) and n_sub >= 1):
             raise ValueError(f"n_sub = {n_sub!r}: allowed an integer >= 1")
-        sim, solver = self.sim, self.solver
+        sim = self.sim
         dt_p = dt_fluid / n_sub
         if abs(sim.dt - dt_p) > 1e-12 * dt_p:
             sim.dt = dt_p
@@ -539,19 +539,7 @@ class VANSDEMCoupling:
         loss = dt_fluid * (self._integral(self._drag_forms) - self._integral(self._force_forms))
         if not self._explicit:
             self._debt += dt_fluid * beta_i[:, None] * (u_new - self._u_tilde)
-        if self.model == "A":
-            self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
-            self.ledger.pressure_particles += dt_fluid * pressure_sum
-        self.ledger.fluid_loss += loss
-        self.ledger.particle_gain += gained
-        self.ledger.pending = self._gsum(self._debt)
-        self._u_tilde, self._gp_tilde = u_new, gp_new
-        self._beta_i = beta_i
-        self.n_steps += 1
-        self.timings["other"] += time.perf_counter() - t0
-        return {"t": solver.t, "mass_residual": info.mass.residual,
-                "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
-                "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
+        return self._close_step(dt_fluid, loss, gained, pressure_sum, u_new, gp_new, beta_i, info, fields, t0)
 
     def _implicit_exchange(self, dt_fluid: float, n_sub: int, beta_i: np.ndarray, impulse: np.ndarray,
                            pressure_sum: np.ndarray) -> dict[str, Any]:
@@ -621,19 +609,8 @@ class VANSDEMCoupling:
             # the grains' drag gain: J + correction − (the direct pressure impulse of ΔF, Δt_f ΔF)
             correction = correction - dt_fluid * d_force
             pressure_sum = pressure_sum + self._gsum(d_force)   # the grains' pressure force is F^{n+1}
-        if self.model == "A":
-            self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
-            self.ledger.pressure_particles += dt_fluid * pressure_sum
-        self.ledger.fluid_loss += loss
-        self.ledger.particle_gain += self._gsum(impulse) + self._gsum(correction)
-        self.ledger.pending = self._gsum(self._debt)
-        self._u_tilde, self._gp_tilde = u_new, gp_new
-        self._beta_i = beta_i
-        self.n_steps += 1
-        self.timings["other"] += time.perf_counter() - t0
-        return {"t": solver.t, "mass_residual": info.mass.residual,
-                "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
-                "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
+        gained = self._gsum(impulse) + self._gsum(correction)
+        return self._close_step(dt_fluid, loss, gained, pressure_sum, u_new, gp_new, beta_i, info, fields, t0)
 
     def _rebalance(self) -> None:
         """New balanced slabs when one rank owns more than REBALANCE_IMBALANCE × N/P grains (collective).
@@ -661,6 +638,37 @@ class VANSDEMCoupling:
         mine = {**sim.stats(), "n_visitors": 0 if ex is None else ex.n_visitors,
                 "n_rebalances": self.n_rebalances, "timings_s": dict(self.timings)}
         return {"per_rank": self._comm.allgather(mine)}
+
+    def _close_step(self, dt_fluid: float, loss: np.ndarray, gained: np.ndarray, pressure_sum: np.ndarray,
+                    u_new: np.ndarray, gp_new: np.ndarray, beta_i: np.ndarray, info: Any, fields: Any,
+                    t0: float) -> dict[str, Any]:
+        """Book the step in the ledger (both exchanges), keep ũ, (∇p)~ and β_i for the next, report the step.
+
+        Args:
+            dt_fluid: the fluid step Δt_f [s].
+            loss: the fluid's exchanged momentum over the step [N s].
+            gained: the grains' exchanged momentum over the step [N s].
+            pressure_sum: Σ_i of the grains' pressure force (model A) [N].
+            u_new: ũ_i^{n+1} at the grains [m/s].
+            gp_new: (∇p^{n+1})~_i at the grains [Pa/m].
+            beta_i: the grains' drag coefficients β_i of the step [kg/s].
+            info: the fluid step's StepInfo.
+            fields: the projection of the step (its φ report).
+            t0: the start of the ledger's timer (perf_counter) [s].
+        """
+        if self.model == "A":
+            self.ledger.pressure_fluid += dt_fluid * self._integral(self._pressure_forms)
+            self.ledger.pressure_particles += dt_fluid * pressure_sum
+        self.ledger.fluid_loss += loss
+        self.ledger.particle_gain += gained
+        self.ledger.pending = self._gsum(self._debt)
+        self._u_tilde, self._gp_tilde = u_new, gp_new
+        self._beta_i = beta_i
+        self.n_steps += 1
+        self.timings["other"] += time.perf_counter() - t0
+        return {"t": self.solver.t, "mass_residual": info.mass.residual,
+                "phi_peak": fields.report.phi_peak, "phi_peak_location": fields.report.phi_peak_location,
+                "n_above_phi_max": fields.report.n_exceeding, "linear_iterations": info.linear_iterations}
 
     def _fluid_step(self, dt_fluid: float) -> tuple[Any, np.ndarray, np.ndarray]:
         """The fluid step to t + Δt_f, timed, and the new ũ_i and (∇p)~_i at the grains.
