@@ -41,7 +41,7 @@ __all__ = ["REUSE_TOLERANCE", "DryModel", "FluidModel", "IBMModel", "VANSModel",
 
 def _reuse_tolerance(fluid: Any, d: float) -> float | None:
     """δ [m] of `Projector(reuse_tolerance=δ)` from fluid.reuse_tolerance [d] ("off": None, no reuse)."""
-    tol = getattr(fluid, "reuse_tolerance", REUSE_TOLERANCE)
+    tol = fluid.reuse_tolerance
     return None if tol in (None, "off") else float(tol) * d
 
 
