@@ -257,6 +257,7 @@ class VANSDEMCoupling:
         self._debt = np.zeros((n, 3))         # momentum owed to each particle [N s]
         self._beta_i = np.zeros(n)
         self._v_ref = np.zeros((n, 3))        # v̄_i of the last sub-cycle: the grain flux ũ^n answers to
+        self._last_exchange = None            # (J_i, held force, velocity correction, Δt_f) of the last step
         # FE integrals of the fluid side of the ledger (per unit depth in 2D, hence × depth)
         msh = solver.mesh
         self._e = [fem.Constant(msh, np.eye(self.gdim)[k]) for k in range(self.gdim)]
@@ -419,6 +420,27 @@ class VANSDEMCoupling:
         self._u_tilde, self._gp_tilde = self._fluid_at_particles()
         self._v_ref = st.v.copy()
 
+    def hydro_force(self) -> np.ndarray:
+        """F_i [N]: the hydrodynamic force the coupling applied to each grain, averaged over the last step.
+
+        F_i = (J_i + Δt_f F_i^held + m_i Δv_i)/Δt_f over the step t^n → t^{n+1}: J_i the drag impulse of the
+        DEM sub-cycle (β_i (ũ_i − v_i), implicit in v_i), F_i^held the force held over the sub-cycle (model
+        A: the lagged pressure force −V_i (∇p^n)~_i, buoyancy included; model B: the buoyancy −ρ_f V_i g;
+        both plus the repayment of the deferred drag correction), m_i Δv_i the implicit exchange's velocity
+        correction after the fluid solve (none for the semi-implicit and explicit exchanges). Gravity and
+        contacts are not in it. Before the first step: the force of the current fluid, β_i (ũ_i − v_i)
+        − V_i (∇p)~_i (model A) or − ρ_f V_i g (model B). Rows: the grains of `_grains` (this rank's owned
+        grains on the distributed DEM, in the order of their ``ids``), (N, 3).
+        """
+        if self._last_exchange is None:
+            st = self._grains()
+            return self._beta_i[:, None] * (self._u_tilde - st.v) + self._pressure_force()
+        impulse, held, correction, dt_fluid = self._last_exchange
+        total = impulse + dt_fluid * held
+        if correction is not None:
+            total = total + correction
+        return total / dt_fluid
+
     def _pressure_force(self) -> np.ndarray:
         """−V_i (∇p^n)~_i (model A) or the buoyancy −ρ_f V_i g (model B) [N]."""
         st = self._grains()
@@ -492,7 +514,7 @@ class VANSDEMCoupling:
         else:
             sim.set_external(force=force, drag_coefficient=beta_i, drag_velocity=self._u_tilde)
         span = {"beta_i": beta_i, "u_tilde": self._u_tilde, "gp_tilde": self._gp_tilde, "debt": self._debt,
-                "v_ref": self._v_ref}
+                "v_ref": self._v_ref, "held_force": force}
         if self._implicit:
             span.update(c_i=self._c_i, u_sub=self._u_sub, theta=self._theta)
         self._carry(span)
@@ -519,6 +541,7 @@ class VANSDEMCoupling:
             self._c_i, self._u_sub, self._theta = span["c_i"], span["u_sub"], span["theta"]
         st = self._grains()
         impulse = sim.drag_impulse()                         # J_i [N s]
+        self._last_exchange = (impulse, span["held_force"], None, dt_fluid)   # `hydro_force`
         if self._implicit:
             return self._implicit_exchange(dt_fluid, n_sub, beta_i, impulse, pressure_sum)
         gained = self._gsum(impulse) + payment_sum
@@ -602,6 +625,7 @@ class VANSDEMCoupling:
             v_new += (s_sub / np.maximum(b_sub, 1e-300))[:, None] * d_force
         self._set_velocity(st, v_new)
         correction = st.mass[:, None] * (v_new - v_before)    # measured on the grains [N s]
+        self._last_exchange = (impulse, self._last_exchange[1], correction, dt_fluid)
         # the fluid's exchange: the drag, less the explicit force, plus the implicit ∫φ_κ∇p^{n+1}
         loss = dt_fluid * (self._integral(self._drag_forms) - self._integral(self._force_forms))
         if pressure:

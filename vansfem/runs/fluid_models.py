@@ -6,7 +6,8 @@ The driver (`vansfem.runs.driver`) talks to a `FluidModel` only:
   the column at rest; IBM: fluid steps until the fluid carries the grains' buoyancy; dry: nothing);
 * ``advance(n)``: ``n`` steps of ``step_size`` seconds (a fluid step Δt_f with its DEM sub-cycle, or
   one DEM step when dry);
-* ``record()``: the model's extra columns of the time series (``extra_columns``);
+* ``record()``: the model's extra columns of the time series (``extra_columns``); the fluid models also
+  write the hydrodynamic force on each grain (``hydro_forces/record_<k>.npz``, `vansfem.runs.outputs`);
 * ``write(t)``, ``snapshot(t_star)``: a fluid frame, a figure-8 snapshot (`vansfem.runs.figures.Snapshot`
   on rank 0, None elsewhere or when there is no fluid);
 * ``summary()``, ``timings()``: the model's entries of summary.json;
@@ -27,6 +28,7 @@ import numpy as np
 
 from dem.simulation import SimulationUnstable
 from vansfem.runs.figures import Snapshot
+from vansfem.runs.outputs import HydroForceWriter
 from vansfem.runs.preparation import CollapseSetup
 from vansfem.runs.scene import PHI_DENSE, REUSE_TOLERANCE
 
@@ -120,6 +122,54 @@ def fluid_model_name(scene) -> str:
     return "vans" if scene.fluid.enabled else "none"
 
 
+class _ForceRecords:
+    """The per-grain hydrodynamic forces of a fluid model, written at each record (`HydroForceWriter`).
+
+    Needs ``self.sim`` (the DEM, or the driver's view of the distributed one), ``self.mesh``, ``self.out``
+    and ``self.si``. The record counter k and the release time are part of the model's checkpoint
+    (`_force_state`), so that a resumed run numbers its records as the uninterrupted one.
+    """
+
+    _force_writer: HydroForceWriter | None = None
+    _records = 0
+    _t_release: float | None = None
+
+    def _write_forces(self, ids: np.ndarray, F: np.ndarray, gather: bool) -> None:
+        """Write this record's forces (collective when ``gather``: each rank holds its own grains' rows).
+
+        Args:
+            ids: the grains' ids of the rows of F (on rank 0 every grain unless ``gather``).
+            F: the force on each of them [N], (n, 3).
+            gather: gather the rows of every rank on rank 0 (the distributed DEM).
+        """
+        comm = self.mesh.comm
+        now = float(self.sim.time)
+        if self._t_release is None:
+            self._t_release = now           # the driver's first record is at the release
+        if gather:
+            parts = comm.gather((np.asarray(ids), np.asarray(F)), root=0)
+            if comm.rank == 0:
+                ids = np.concatenate([q[0] for q in parts])
+                F = np.concatenate([q[1] for q in parts])
+        if comm.rank == 0:
+            order = np.argsort(ids, kind="stable")
+            ids, F = np.asarray(ids)[order], np.asarray(F)[order]
+            # rank 0's grains: every grain (replicated DEM), or all of them sorted by id after the sync
+            st = self.sim.state
+            if self._force_writer is None:
+                self._force_writer = HydroForceWriter(self.out, 0)
+            t = now - self._t_release
+            self._force_writer.write(self._records, t, t / self.si.time_unit, ids, st.x, st.radius, F)
+        self._records += 1
+
+    def _force_state(self) -> dict[str, Any]:
+        return {"force_records": self._records, "t_release": self._t_release}
+
+    def _load_force_state(self, model: dict[str, Any]) -> None:
+        self._records = int(model.get("force_records", 0))
+        self._t_release = model.get("t_release")
+
+
 class DryModel:
     """No fluid: the DEM alone, stepped at its own Δt."""
 
@@ -172,7 +222,7 @@ class DryModel:
         """Nothing beyond the DEM."""
 
 
-class VANSModel:
+class VANSModel(_ForceRecords):
     """The fluid half of a VANS/DEM collapse (imports dolfinx): the 2D or 3D VANS, projector, coupling."""
 
     name = "vans"
@@ -334,9 +384,24 @@ class VANSModel:
                 fh.write(f"{r.t!r},{r.dt!r},{r.cfl:.6g},{r.limit},{n}\n")
 
     def record(self) -> dict[str, float]:
-        """The relative fluid volume lost in the last step (and a sync of the distributed DEM's grains)."""
+        """The relative fluid volume lost in the last step; the hydrodynamic force on each grain.
+
+        Writes ``hydro_forces/record_<k>.npz`` (rank 0, every grain by id; gathered from the ranks on the
+        distributed DEM, whose grains it syncs first): F_i [N], the force the coupling applied to grain i
+        averaged over the last fluid step, `VANSDEMCoupling.hydro_force`: the drag impulse of the DEM
+        sub-cycle over Δt_f, plus the force held over it (model A: the lagged pressure force −V_i (∇p^n)~_i,
+        buoyancy included; model B: the buoyancy −ρ_f V_i g; both with the repayment of the deferred drag
+        correction), plus the implicit exchange's velocity correction m_i Δv_i/Δt_f. At the release (no
+        step yet): the force of the initial fluid, β_i (ũ_i − v_i) and the pressure force or buoyancy.
+        """
         if hasattr(self.sim, "sync"):
             self.sim.sync()
+        cpl = self.coupling
+        if cpl.distributed:
+            self._write_forces(cpl.sim.global_ids, cpl.hydro_force(), gather=True)
+        else:
+            F = cpl.hydro_force()
+            self._write_forces(np.arange(F.shape[0]), F, gather=False)
         return {"mass_residual": self.mass_residual}
 
     def write(self, t: float) -> None:
@@ -416,7 +481,8 @@ class VANSModel:
         for name, obj in parts:
             local.update({f"{name}.{k}": v for k, v in obj.state_dict().items()})
         out = gather_rank_states(self.mesh.comm, local)
-        model: dict[str, Any] = {"mass_residual": self.mass_residual, "above_phi_max": self.above_phi_max}
+        model: dict[str, Any] = {"mass_residual": self.mass_residual, "above_phi_max": self.above_phi_max,
+                                 **self._force_state()}
         ctrl = getattr(self, "controller", None)
         if hasattr(ctrl, "state_dict"):
             out.update({f"controller.{k}": v for k, v in ctrl.state_dict().items()})
@@ -447,6 +513,7 @@ class VANSModel:
         model = json.loads(d["model"])
         self.mass_residual = float(model["mass_residual"])
         self.above_phi_max[:] = model["above_phi_max"]
+        self._load_force_state(model)
         ctrl = getattr(self, "controller", None)
         if hasattr(ctrl, "load_state_dict"):
             ctrl.load_state_dict(_part(d, "controller"))
@@ -462,7 +529,7 @@ class VANSModel:
                 setattr(self, name, model[name])
 
 
-class IBMModel:
+class IBMModel(_ForceRecords):
     """The resolved fluid of an IBM/DEM collapse: a uniform tetrahedral box, periodic in z.
 
     Walls x = 0, x = L_x and the floor are no-slip, the top y = L_y is traction-free (do-nothing, as the
@@ -572,8 +639,15 @@ class IBMModel:
             self.step()
 
     def record(self) -> dict[str, float]:
-        """The vertical hydrodynamic force on all grains [N]."""
-        return {"hydro_force_y": float(np.sum(self.coupling.force[:, 1]))}
+        """The vertical hydrodynamic force on all grains [N]; the force on each grain.
+
+        Writes ``hydro_forces/record_<k>.npz`` (rank 0; every rank holds every grain): F_j [N] of (1.4),
+        the reaction of the forcing on grain j after the last fluid step (`IBMFlow.hydrodynamic_forces`:
+        −∫ f_j dV − ρ V_j^α g plus the rate ρ d/dt ∫_{V_j} u), the force the next DEM sub-cycle is given.
+        """
+        F = self.coupling.force
+        self._write_forces(np.arange(F.shape[0]), F, gather=False)
+        return {"hydro_force_y": float(np.sum(F[:, 1]))}
 
     def _p1_fields(self):
         from dolfinx import fem
@@ -683,7 +757,7 @@ class IBMModel:
         local.update({f"coupling.{k}": v for k, v in self.coupling.state_dict().items()})
         out = gather_rank_states(self.mesh.comm, local)
         out["model"] = json.dumps({"load_check": self.load_check, "timings": self._timings,
-                                   "steps": self._steps}, default=float)
+                                   "steps": self._steps, **self._force_state()}, default=float)
         return out
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
@@ -699,6 +773,7 @@ class IBMModel:
         self.load_check = model["load_check"]
         self._timings = {k: float(v) for k, v in model["timings"].items()}
         self._steps = int(model["steps"])
+        self._load_force_state(model)
 
 
 def make_fluid_model(setup: CollapseSetup, comm: Any, out: Path | None, name: str | None = None,
