@@ -11,7 +11,9 @@ one collapse driver (`vansfem.runs.driver.run`), each in its own folder ``out/<l
   load average before and after the run;
 - the errors against the reference run: the RMS gap of X_f(t) and of Y_g(t) in d (both interpolated
   onto the reference's record times common to the two runs), and the differences of the runout
-  (X_f − L_i)/L_i, of T95·√(g/H_i) and of the E_k peak (relative, E_k/E_p⁰ at its maximum);
+  (X_f − L_i)/L_i, of T95·√(g/H_i) and of the E_k peak (relative, E_k/E_p⁰ at its maximum); and, where
+  both runs wrote the hydrodynamic force on each grain (the fluid runs' ``hydro_forces/``), the drag
+  error `drag_error`: the RMS over grains and record times of |F_i − F_i,ref| over the RMS of |F_i,ref|;
 
 and writes ``speed_accuracy.csv``, ``speed_accuracy.md`` and ``speed_accuracy.png`` (the X_f error
 against the core-seconds, the non-dominated settings marked: no other setting is both cheaper and more
@@ -38,8 +40,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["COSTS", "ERRORS", "FINER", "SA_COLUMNS", "SpeedAccuracy", "pareto_front", "series_gap",
-           "speed_accuracy", "study_settings"]
+__all__ = ["COLUMN_KEYS", "COSTS", "ERRORS", "FINER", "SA_COLUMNS", "SpeedAccuracy", "drag_error",
+           "pareto_front", "series_gap", "speed_accuracy", "study_settings"]
 
 FINER: dict[str, int] = {"fluid.cell_size": -1, "fluid.cell_depth": -1, "time.fluid_step": -1,
                          "contact.dt_safety": +1, "contact.max_overlap": -1}
@@ -49,18 +51,27 @@ reference is the setting with every such varied key at its finest value."""
 SA_COLUMNS = ("label", "changes", "status", "wall_s", "ranks", "core_s", "cpu_s", "peak_rss_MB", "load_start",
               "load_end", "fluid_steps",
               "dem_steps", "runout", "T95", "ek_peak", "xf_rms_d", "yg_rms_d", "runout_err", "T95_err",
-              "ek_peak_err", "pareto")
+              "ek_peak_err", "drag_err", "pareto")
 """The columns of speed_accuracy.csv, in order."""
 
 ERRORS = {"xf_rms_d": "RMS gap of X_f(t) to the reference [d]",
           "yg_rms_d": "RMS gap of Y_g(t) to the reference [d]",
           "runout_err": "|runout - reference runout|", "T95_err": "|T95 - reference T95| [sqrt(H_i/g)]",
-          "ek_peak_err": "|E_k peak / reference E_k peak - 1|"}
+          "ek_peak_err": "|E_k peak / reference E_k peak - 1|",
+          "drag_err": "RMS |F_i - F_i,ref| / RMS |F_i,ref| (hydrodynamic force per grain)"}
 """The error columns a Pareto set may be built on (``error=``), with the plot's axis label."""
 
 COSTS = {"core_s": "cost [core-seconds: wall x ranks]",
          "cpu_s": "cost [CPU-seconds: user + system, all ranks]"}
 """The cost columns a Pareto set may be built on (``cost=``), with the plot's axis label."""
+
+COLUMN_KEYS = ("particles.", "geometry.")
+"""A setting that changes a key of these sections runs another column (other grains): its drag error is
+left blank rather than compared grain by grain."""
+
+SAME_COLUMN_TOLERANCE = 0.25
+"""Largest displacement [d] between two runs' grains at the release for them to be the same column: the
+same cached column moves ≪ 0.1 d before the release (the IBM warm-up), another column by ~d."""
 
 ENDED = ("at rest", "stopped", "unstable")
 """Summary statuses of a run that ended with a result (a resumed study does not run it again)."""
@@ -97,6 +108,59 @@ def series_gap(t: np.ndarray, x: np.ndarray, t_ref: np.ndarray, x_ref: np.ndarra
         return math.nan
     gap = np.interp(t_ref[keep], t, x) - x_ref[keep]
     return float(np.sqrt(np.mean(gap**2)))
+
+
+def drag_error(folder: str | Path, reference: str | Path, d: float | None = None) -> float | None:
+    """The drag error of a run against a reference run: RMS_{i,k} |F_i − F_i,ref| / RMS_{i,k} |F_i,ref|.
+
+    F_i(t_k) is the hydrodynamic force on grain i [N] written by the fluid model at each record
+    (`vansfem.runs.outputs.read_hydro_forces`); the RMS runs over every grain i and the reference's record
+    times t_k inside both runs, the run's force linearly interpolated in time per grain onto them. Both
+    runs must hold the same grains (the same cached column: the same ids, and with ``d`` the same
+    positions at the release to `SAME_COLUMN_TOLERANCE` d).
+
+    Args:
+        folder: the run folder.
+        reference: the reference's run folder.
+        d: the grain diameter [m], for the check of the positions (None: ids only).
+
+    Returns:
+        The relative error [-]; None if either run wrote no forces (a dry run) or they share no record time.
+
+    Raises:
+        ValueError: the two runs' grains differ (naming both folders, the counts or the displacement).
+    """
+    from vansfem.runs.outputs import read_hydro_forces
+
+    run, ref = read_hydro_forces(folder), read_hydro_forces(reference)
+    if run is None or ref is None:
+        return None
+    if not np.array_equal(run.ids, ref.ids):
+        raise ValueError(f"the grains of {str(folder)!r} ({run.ids.size}) are not those of the reference "
+                         f"{str(reference)!r} ({ref.ids.size}): the drag error compares grain by grain, so "
+                         "both runs must start from the same cached column")
+    if d is not None:
+        moved = float(np.max(np.linalg.norm(run.x0 - ref.x0, axis=1), initial=0.0)) / d
+        if moved > SAME_COLUMN_TOLERANCE:
+            raise ValueError(f"the grains of {str(folder)!r} start up to {moved:.3g} d from those of the "
+                             f"reference {str(reference)!r} (allowed {SAME_COLUMN_TOLERANCE} d): not the "
+                             "same column, so the drag error cannot compare them grain by grain")
+    t, t_ref = run.t_star, ref.t_star
+    keep = (t_ref >= max(t[0], t_ref[0]) - 1e-12) & (t_ref <= min(t[-1], t_ref[-1]) + 1e-12)
+    if not keep.any():
+        return None
+    tk = t_ref[keep]
+    # per grain, linear in time between the run's bracketing records (one record: that record)
+    hi = np.clip(np.searchsorted(t, tk), 1, t.size - 1) if t.size > 1 else np.zeros(tk.size, dtype=int)
+    lo = np.maximum(hi - 1, 0)
+    span = t[hi] - t[lo]
+    w = np.divide(tk - t[lo], span, out=np.zeros_like(tk), where=span > 0)[:, None, None]
+    F = (1.0 - w) * run.F[lo] + w * run.F[hi]
+    F_ref = ref.F[keep]
+    scale = float(np.sqrt(np.mean(np.sum(F_ref**2, axis=2))))
+    if not scale > 0:
+        return None
+    return float(np.sqrt(np.mean(np.sum((F - F_ref) ** 2, axis=2)))) / scale
 
 
 def _label(changes: Mapping[str, Any]) -> str:
@@ -179,7 +243,7 @@ class SpeedAccuracy:
         """The table as GitHub Markdown (★: on the Pareto front of the error against core-seconds)."""
         head = ["setting", "status", "wall [s]", "core-s", "CPU-s", "load", "peak RSS [MB]", "fluid steps",
                 "(X_f − L_i)/L_i", "T95 √(g/H_i)", "X_f RMS gap [d]", "Y_g RMS gap [d]", "Δ runout",
-                "Δ T95", "Δ E_k peak [rel]", "front"]
+                "Δ T95", "Δ E_k peak [rel]", "drag error [rel]", "front"]
         lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
 
         def f(v: Any, fmt: str) -> str:
@@ -192,7 +256,8 @@ class SpeedAccuracy:
                      f(r.get("cpu_s"), ".1f"), load, f(r["peak_rss_MB"], ".0f"),
                      str(r.get("fluid_steps", "")), f(r["runout"], ".4f"), f(r["T95"], ".3f"),
                      f(r["xf_rms_d"], ".3f"), f(r["yg_rms_d"], ".4f"), f(r["runout_err"], "+.4f"),
-                     f(r["T95_err"], "+.3f"), f(r["ek_peak_err"], "+.3f"), "★" if r["pareto"] else ""]
+                     f(r["T95_err"], "+.3f"), f(r["ek_peak_err"], "+.3f"), f(r.get("drag_err"), ".4f"),
+                     "★" if r["pareto"] else ""]
             lines.append("| " + " | ".join(cells) + " |")
         return "\n".join(lines) + "\n"
 
@@ -408,9 +473,12 @@ def speed_accuracy(scene: Any, vary: Mapping[str, Sequence[Any]] | Sequence[str 
             row = {"label": label, "changes": {k: v for k, v in setting.items() if k != "label"}, **m,
                    "xf_rms_d": series_gap(t, x, t_r, x_r), "yg_rms_d": series_gap(t, y, t_r, y_r),
                    "runout_err": m["runout"] - refm["runout"], "T95_err": m["T95"] - refm["T95"],
-                   "ek_peak_err": m["ek_peak"] / refm["ek_peak"] - 1.0 if refm["ek_peak"] else math.nan}
+                   "ek_peak_err": m["ek_peak"] / refm["ek_peak"] - 1.0 if refm["ek_peak"] else math.nan,
+                   "drag_err": None if _other_column(setting, settings[first]) else
+                   drag_error(folders[labels.index(label)], folders[first], d)}
             rows.append(row)
-        front = pareto_front([r.get(cost, math.nan) for r in rows], [abs(r[error]) for r in rows])
+        front = pareto_front([r.get(cost, math.nan) for r in rows],
+                             [math.nan if r[error] is None else abs(r[error]) for r in rows])
         for r, p in zip(rows, front, strict=True):
             r["pareto"] = p
         out.mkdir(parents=True, exist_ok=True)
@@ -422,6 +490,12 @@ def speed_accuracy(scene: Any, vary: Mapping[str, Sequence[Any]] | Sequence[str 
     if size > 1:
         table.rows = comm.bcast(rows, root=0)
     return table
+
+
+def _other_column(setting: Mapping[str, Any], reference: Mapping[str, Any]) -> bool:
+    """Whether a setting and the reference differ in a key of `COLUMN_KEYS` (they run other grains)."""
+    keys = {k for k in (*setting, *reference) if k.startswith(COLUMN_KEYS)}
+    return any(setting.get(k) != reference.get(k) for k in keys)
 
 
 def _write_csv(table: SpeedAccuracy, path: Path) -> None:

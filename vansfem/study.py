@@ -481,7 +481,7 @@ def study_main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ranks", type=int, default=1, help="speed-accuracy: ranks of an isolated run")
     parser.add_argument("--error", default="xf_rms_d",
                         help="speed-accuracy: the error of the Pareto set (xf_rms_d, yg_rms_d, runout_err, "
-                             "T95_err, ek_peak_err)")
+                             "T95_err, ek_peak_err, drag_err)")
     parser.add_argument("--cost", default="core_s",
                         help="speed-accuracy: the cost of the Pareto set (core_s = wall x ranks, cpu_s)")
     parser.add_argument("--closure", action="append", default=[],

@@ -59,6 +59,8 @@ def test_speed_accuracy_errors_costs_files_and_resume(tmp_path, monkeypatch):
     with csv_path.open() as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 2 and float(rows[1]["xf_rms_d"]) == 0.0
+    # dry runs write no hydrodynamic forces: the drag error is blank (tests/runs/test_study_drag_error.py)
+    assert ref["drag_err"] is None and rows[0]["drag_err"] == rows[1]["drag_err"] == ""
     assert "(reference)" in md_path.read_text() and png_path.stat().st_size > 1000
     # resume: nothing to run again; then a half-finished setting (no summary.json) is run again alone
     again = speed_accuracy(_dry(), vary, tmp_path, reference="contact.dt_safety=40.0", grid=True, run=run)
