@@ -14,11 +14,17 @@ steps on the same 2-rank mesh:
 
 each for ``exchange = "semi-implicit"`` and ``"implicit"``. The distributed run checks the balance of its
 slabs every 4 fluid steps (`vansfem.coupling.step.REBALANCE_EVERY`) and rebalances them.
+
+``python tests/coupling/mpi_coupling_cases.py WORK`` also runs two scenes through the collapse driver on
+these ranks, a few fluid steps each, in WORK (`driver_cases`): the 2-rank cases of the admitted-scene
+property test (tests/runs/test_scene_admitted.py) and of the extremes map (tests/runs/extreme_map.py).
 """
 
+import dataclasses
 import json
 import math
 import sys
+from pathlib import Path
 
 import dolfinx_solver  # noqa: F401
 import numpy as np
@@ -80,11 +86,17 @@ def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None
     cpl = VANSDEMCoupling(sim, solver, proj, DragLaw("lacaze", xi=1.0), rho_f=RHO_F, eta=ETA, n_sub=n_sub,
                           exchange=exchange)
     cpl.initialise(steady=True)
+    impulse = np.zeros(3)         # Σ_steps Δt_f Σ_i F_i of the per-grain force `hydro_force`
     for _ in range(STEPS):
         cpl.step(dt_f)
+        impulse += dt_f * cpl._gsum(cpl.hydro_force())
     led = cpl.ledger
     out = {"fluid_loss": led.fluid_loss[:2].tolist(), "particle_gain": led.particle_gain[:2].tolist(),
-           "residual": float(np.abs(led.residual).max() / led.scale)}
+           "residual": float(np.abs(led.residual).max() / led.scale),
+           # the grains' side of the ledger: the drag gain and the pressure impulse they were given
+           "force_vs_ledger": float(np.abs(impulse - led.particle_gain - led.pressure_particles)[:2].max()
+                                    / np.abs(led.particle_gain + led.pressure_particles)[:2].max())}
+    F = cpl.hydro_force()
     if kind == "distributed":
         g = sim.gather()
         out["x"], out["v"] = g["x"], g["v"]
@@ -93,24 +105,81 @@ def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None
         out["visitors"] = comm.allgather(proj.exchange.n_visitors)
         out["owned"] = [s["n_owned"] for s in st]
         out["rebalances"] = cpl.n_rebalances
+        parts = comm.allgather((sim.global_ids, F))          # the per-grain force, by global id
+        ids = np.concatenate([q[0] for q in parts])
+        out["F"] = np.concatenate([q[1] for q in parts])[np.argsort(ids)]
     else:
         inv = np.argsort(order)
-        out["x"], out["v"] = sim.state.x[inv], sim.state.v[inv]
+        out["x"], out["v"], out["F"] = sim.state.x[inv], sim.state.v[inv], F[inv]
     return out
 
 
 def compare(a: dict, b: dict) -> dict:
     return {"dx_d": float(np.abs(a["x"] - b["x"]).max() / D),
             "dv": float(np.abs(a["v"] - b["v"]).max() / U),
+            "dF": float(np.abs(a["F"] - b["F"]).max() / np.abs(b["F"]).max()),
             "dloss": float(np.abs(np.subtract(a["fluid_loss"], b["fluid_loss"])).max()
                            / np.abs(b["fluid_loss"]).max()),
             "dgain": float(np.abs(np.subtract(a["particle_gain"], b["particle_gain"])).max()
                            / np.abs(b["particle_gain"]).max())}
 
 
+def driver_cases(comm: MPI.Comm, work: Path) -> dict:
+    """Two scenes through the collapse driver on ``comm`` (rank 0 reads the results back).
+
+    - ``admitted``: the VANS scene the 1-rank property test draws (`draw_admitted`, seed 5, quick size),
+      on the distributed DEM, 2 fluid steps: it must start running (no failure, no instability), and the
+      per-grain forces it writes (gathered by id) must hold every grain once, with Archimedes' force at the
+      release grain by grain (grains and fluid at rest: F_i = ρ_f g V_i e_y, model A's −V_i (∇p)~_i);
+    - ``extreme``: the extremes map's point St = 10⁻³ (model B, implicit exchange), one record (5 fluid
+      steps): the map's criteria for "stable" (not unstable, finite X_f, Y_g, E_k, E_k ≤ E_p⁰) over it.
+    """
+    here = Path(__file__).resolve().parent
+    sys.path.insert(0, str(here.parent / "runs"))
+    import extreme_map
+    from test_scene_admitted import draw_admitted
+
+    import vansfem.runs.driver as driver
+    from dem.diagnostics import load_timeseries
+    from vansfem.runs.outputs import read_hydro_forces
+    from vansfem.runs.scene import OutputParameters
+
+    # the run's closing figures are not what is tested (and most of a few steps' time)
+    driver.collapse_figure = driver.pressure_snapshots_figure = lambda *a, **k: None
+    quiet = lambda *a, **k: None  # noqa: E731
+    scene = draw_admitted(np.random.default_rng(5), quick=True, model="A")
+    scene = dataclasses.replace(scene, dem=dataclasses.replace(scene.dem, distributed=True),
+                                output=OutputParameters(frames=1))
+    points = dict(extreme_map.points())
+    extreme = extreme_map.build(points["St = 0.001 (B, implicit)"])
+    extreme = dataclasses.replace(extreme, output=OutputParameters(frames=1))
+    res: dict = {}
+    for name, sc, steps in (("admitted", scene, 2), ("extreme", extreme, 1)):
+        folder = work / name
+        s = driver.run(sc, folder, progress=False, log=quiet, max_steps=steps, snapshot_times=())
+        if comm.rank != 0:
+            continue
+        ts = load_timeseries(folder / "timeseries.csv")
+        r = {"status": s["status"], "n_ranks": s["n_ranks"], "n_particles": s["n_particles"],
+             "finite": bool(all(np.all(np.isfinite(ts[k])) for k in ("X_f", "Y_g", "ek_star"))),
+             "ek_max": float(np.max(ts["ek_star"])), "records": int(ts["t_star"].size)}
+        forces = read_hydro_forces(folder)
+        si = s["si"]
+        archimedes = si["rho_f"] * si["g"] * 4.0 / 3.0 * np.pi * forces.radius**3
+        r.update(ids_complete=bool(np.array_equal(forces.ids, np.arange(s["n_particles"]))),
+                 force_records=int(forces.t_star.size), forces_finite=bool(np.all(np.isfinite(forces.F))),
+                 archimedes_y=float(np.abs(forces.F[0, :, 1] / archimedes - 1.0).max()),
+                 archimedes_xz=float(np.abs(forces.F[0][:, [0, 2]]).max() / archimedes.min()),
+                 distributed=sc.dem.distributed)
+        res[name] = r
+    return res
+
+
 def main() -> None:
     comm = MPI.COMM_WORLD
     res: dict = {"ranks": comm.size}
+    if len(sys.argv) > 1:
+        res["driver"] = driver_cases(comm, Path(sys.argv[1]))
     n = cloud()[0].shape[0]
     perm = np.random.default_rng(7).permutation(n)
     for exchange in ("semi-implicit", "implicit"):
@@ -119,6 +188,7 @@ def main() -> None:
         shuf = run("shuffled", exchange, comm, perm)
         r = {"distributed": compare(dist, ref), "shuffled": compare(shuf, ref),
              "residual": [ref["residual"], dist["residual"]], "migrated": dist["migrated"],
+             "force_vs_ledger": [ref["force_vs_ledger"], dist["force_vs_ledger"]],
              "visitors": dist["visitors"], "owned": dist["owned"], "rebalances": dist["rebalances"],
              "travel_d": float(np.abs(ref["x"][:, 0] - cloud()[0][:, 0]).max() / D)}
         if comm.size > 1 and exchange == "semi-implicit":

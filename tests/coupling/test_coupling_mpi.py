@@ -32,8 +32,10 @@ EXCHANGES = ("semi-implicit", "implicit")
 
 
 @pytest.fixture(scope="module")
-def res(run_mpi):
-    proc = run_mpi(HERE / "mpi_coupling_cases.py", n=2, timeout=600)
+def res(run_mpi, tmp_path_factory):
+    # with a work folder the spawn also runs the driver cases (`driver_cases`: admitted scene, extreme point)
+    work = tmp_path_factory.mktemp("mpi_driver_cases")
+    proc = run_mpi(HERE / "mpi_coupling_cases.py", str(work), n=2, timeout=600)
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -61,6 +63,19 @@ def test_mpi_distributed_dem_coupling_migrates_rebalances_routes_and_keeps_the_l
         assert residual < 1e-13
 
 
+@pytest.mark.parametrize("exchange", EXCHANGES)
+def test_mpi_distributed_dem_hydro_force_per_grain_agrees_and_sums_to_the_ledger(res, exchange):
+    # `VANSDEMCoupling.hydro_force`, the force each grain was given over the last step (what the runs write
+    # in hydro_forces/): by global id on the distributed DEM, the replicated run's to the same round-off
+    # bar as the velocities (the held force travels with its grain through the migrations) ...
+    r = res[exchange]
+    assert r["distributed"]["dF"] <= 10 * r["shuffled"]["dF"] + 1e-12, r
+    # ... and Σ_steps Δt_f Σ_i F_i is the grains' side of the exchange ledger (drag gain + pressure impulse),
+    # summed from the same terms in another order: round-off
+    for mismatch in r["force_vs_ledger"]:
+        assert mismatch < 1e-12, r
+
+
 def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     # another mesh partition (1 rank) sums the fluid in another order too: the reference on 2 ranks
     # against the same on 1 rank is that sensitivity
@@ -69,6 +84,27 @@ def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     sens = max(partition["dx_d"], r["shuffled"]["dx_d"])
     assert d1["dx_d"] <= 10 * sens + FLOOR_X, r
     assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
+
+
+def test_mpi_admitted_vans_scene_starts_running_on_two_ranks(res):
+    # the property test's VANS scene (tests/runs/test_scene_admitted.py, seed 5; 1 rank: slow) on 2 ranks and
+    # the distributed DEM: it starts running, and the per-grain forces gathered by id are every grain once,
+    # each the buoyancy ρ_f g V_i of a grain at rest in the hydrostatic fluid at the release (to round-off:
+    # a row of F paired with another grain's radius would be off by the polydispersity, here up to ±30 %)
+    r = res["driver"]["admitted"]
+    assert r["n_ranks"] == 2 and r["distributed"]
+    assert r["status"] == "stopped after 2 fluid steps (not at rest)" and r["finite"], r
+    assert r["ids_complete"] and r["force_records"] == r["records"] and r["forces_finite"], r
+    assert r["archimedes_y"] < 1e-12 and r["archimedes_xz"] < 1e-12, r
+
+
+def test_mpi_extreme_point_st_1e_3_runs_stably_on_two_ranks(res):
+    # the extremes map's St = 10⁻³ point (model B, implicit exchange; its run to t√(g/H_i) = 2 on 1 rank is
+    # the slow tests/runs/test_extremes.py) over its first record on 2 ranks, by the map's own criteria
+    r = res["driver"]["extreme"]
+    assert r["n_ranks"] == 2 and not r["status"].startswith("unstable"), r
+    assert r["finite"] and r["ek_max"] <= 1.0 and r["records"] == 2, r
+    assert r["ids_complete"] and r["archimedes_y"] < 1e-12, r
 
 
 def test_mpi_scene_key_dem_distributed_is_refused_where_not_supported(tmp_path):

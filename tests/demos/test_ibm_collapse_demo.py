@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from dem.diagnostics import load_timeseries
+from vansfem.runs.outputs import read_hydro_forces
 
 ROOT = Path(__file__).resolve().parents[2]
 DEMO = ROOT / "demos" / "ibm_collapse.py"
@@ -33,6 +34,12 @@ def _check(out: Path, n_ranks: int) -> dict:
     assert abs(load["hydro_force_y"] / load["buoyancy"] - 1) < 0.05, load
     assert (out / "scene.toml").exists() and (out / "si.json").exists()
     assert any((out / "fluid").glob("*.bp")) and (out / "paraview" / "particles.pvd").exists()
+    # the force on each grain, F_j of (1.4), at every record: every grain, and at each record its sum is
+    # the time series' hydro_force_y (summed in another order: to round-off)
+    forces = read_hydro_forces(out)
+    assert np.array_equal(forces.ids, np.arange(summary["n_particles"]))
+    assert np.allclose(forces.t_star, series["t_star"], rtol=0, atol=1e-12)
+    assert np.allclose(forces.F[:, :, 1].sum(axis=1), series["hydro_force_y"], rtol=1e-12, atol=0)
     return summary
 
 
@@ -54,3 +61,6 @@ def test_ibm_collapse_quick_one_and_two_ranks(tmp_path, run_mpi):
     d = s1["si"]["d"]
     assert s1["fluid_steps"] == s2["fluid_steps"] > 0
     assert np.abs(x1 - x2).max() < 1e-9 * d, np.abs(x1 - x2).max() / d
+    # the forces of rank 0's file: those of 1 rank, to the bar of the positions (relative to the largest)
+    f1, f2 = read_hydro_forces(serial).F, read_hydro_forces(mpi).F
+    assert np.abs(f1 - f2).max() < 1e-9 * np.abs(f1).max(), np.abs(f1 - f2).max() / np.abs(f1).max()

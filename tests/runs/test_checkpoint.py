@@ -28,6 +28,7 @@ import pytest
 from dem.simulation import Simulation
 from vansfem.runs.checkpoint import CHECKPOINT_NAME
 from vansfem.runs.failure import RunError
+from vansfem.runs.outputs import read_hydro_forces
 from vansfem.runs.scene import FluidParameters, GeometryParameters, OutputParameters, Scene, TimeParameters
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -134,6 +135,14 @@ def _same_run(a: Path, b: Path) -> None:
     assert ra.shape == rb.shape and (ra.size == 0 or np.abs(ra - rb).max() <= 1e-12)
     assert (a / "timeseries_profiles.csv").read_bytes() == (b / "timeseries_profiles.csv").read_bytes()
     assert (a / "paraview" / "particles.pvd").read_text() == (b / "paraview" / "particles.pvd").read_text()
+    # the hydrodynamic force on each grain (fluid runs): one file per row of the time series, numbered and
+    # timed as the uninterrupted run's, the same forces (to the round-off bar of the positions)
+    fa, fb = read_hydro_forces(a), read_hydro_forces(b)
+    assert (fa is None) == (fb is None) == (sa["fluid_model"] == "none")
+    if fa is not None:
+        assert np.array_equal(fa.t_star, fb.t_star) and np.array_equal(fa.ids, fb.ids)
+        assert fa.F.shape[0] == len(ka) - 1
+        assert np.abs(fa.F - fb.F).max() <= 1e-12 * np.abs(fa.F).max()
 
 
 def _quiet(*a, **k) -> None:
@@ -238,6 +247,12 @@ def test_resumed_vans_run_ends_equal_to_the_uninterrupted_one(tmp_path):
     _same_run(full, resumed)
     summary = json.loads((resumed / "summary.json").read_text())
     assert summary["fluid_steps"] == 8 and summary["status"] == "stopped after 8 fluid steps (not at rest)"
+    # the force on each grain at the release, at rest in the hydrostatic fluid (model A: −V_i (∇p)~_i with
+    # ∇p = ρ_f g): Archimedes' ρ_f g V_i upwards, grain by grain, to round-off (measured 7e-16)
+    forces, si = read_hydro_forces(full), summary["si"]
+    archimedes = si["rho_f"] * si["g"] * 4.0 / 3.0 * np.pi * forces.radius**3
+    assert forces.t_star[0] == 0.0 and np.abs(forces.F[0, :, 1] / archimedes - 1.0).max() < 1e-12
+    assert np.abs(forces.F[0, :, [0, 2]]).max() < 1e-12 * archimedes.min()
     # the same folder on another mesh (a changed cell size in its scene): refused in one line
     scene = (resumed / "scene.toml").read_text()
     assert "cell_size = 1.0" in scene
