@@ -15,6 +15,7 @@ steps on the same 2-rank mesh:
 each for ``exchange = "semi-implicit"`` and ``"implicit"``. The distributed run checks the balance of its
 slabs every 4 fluid steps (`vansfem.coupling.step.REBALANCE_EVERY`) and rebalances them.
 
+The closure laws' UFL path is checked on the same ranks (`closure_cases`).
 ``python tests/coupling/mpi_coupling_cases.py WORK`` also runs two scenes through the collapse driver on
 these ranks, a few fluid steps each, in WORK (`driver_cases`): the 2-rank cases of the admitted-scene
 property test (tests/runs/test_scene_admitted.py) and of the extremes map (tests/runs/extreme_map.py).
@@ -24,6 +25,7 @@ import dataclasses
 import json
 import math
 import sys
+import warnings
 from pathlib import Path
 
 import dolfinx_solver  # noqa: F401
@@ -124,6 +126,50 @@ def compare(a: dict, b: dict) -> dict:
                            / np.abs(b["particle_gain"]).max())}
 
 
+def closure_cases(comm: MPI.Comm) -> dict:
+    """The closure laws' UFL path on a mesh shared by the ranks against their numpy path, cell by cell.
+
+    φ and the slip |w| are DG0 fields varying over a 6 × 6 unit square (φ from 0.05 to 0.6, the slip over
+    three decades, so that Gidaspow's Ergun and Wen–Yu branches and the laws' Re_p dependence all occur);
+    ∫ law(φ, |w|) dx assembled over the ranks against Σ over the owned cells of the numpy value × area,
+    summed over the ranks. Returns the largest relative difference per law.
+    """
+    import ufl
+    from dolfinx import fem, mesh
+
+    from vansfem.vans import closures as C
+
+    msh = mesh.create_unit_square(comm, 6, 6)
+    Q = fem.functionspace(msh, ("DG", 0))
+    n_own = Q.dofmap.index_map.size_local
+    xc = Q.tabulate_dof_coordinates()
+    phi, slip = fem.Function(Q), fem.Function(Q)
+    phi.x.array[:] = 0.05 + 0.55 * xc[:, 0]
+    slip.x.array[:] = 10.0 ** (-3.0 + 3.0 * xc[:, 1])
+    eta, d, rho = 1e-3, 2e-4, 1000.0
+    laws = {"lacaze xi=3": C.drag_law("lacaze", xi=3.0), "di felice": C.drag_law("di-felice"),
+            "beetstra": C.drag_law("beetstra"), "gidaspow": C.drag_law("gidaspow")}
+    area = 1.0 / 72.0                       # the triangles of a 6 × 6 unit square
+    out = {}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", C.ClosureRangeWarning)
+        for name, law in laws.items():
+            sym = law(phi, eta, d, rho_f=rho, slip=slip) if law.needs_slip else law(phi, eta, d)
+            num = (law(phi.x.array[:n_own], eta, d, rho_f=rho, slip=slip.x.array[:n_own]) if law.needs_slip
+                   else law(phi.x.array[:n_own], eta, d))
+            out[name] = (sym, num)
+        for name, law in {"series order 3": C.viscosity_law("series", order=3),
+                          "krieger-dougherty": C.viscosity_law("krieger-dougherty", phi_max=0.64),
+                          "eilers": C.viscosity_law("eilers", phi_max=0.64)}.items():
+            out[name] = (law(phi), law(phi.x.array[:n_own]))
+        res = {}
+        for name, (sym, num) in out.items():
+            got = comm.allreduce(fem.assemble_scalar(fem.form(sym * ufl.dx)), op=MPI.SUM)
+            want = comm.allreduce(float(np.sum(num)) * area, op=MPI.SUM)
+            res[name] = abs(got - want) / abs(want)
+    return res
+
+
 def driver_cases(comm: MPI.Comm, work: Path) -> dict:
     """Two scenes through the collapse driver on ``comm`` (rank 0 reads the results back).
 
@@ -178,6 +224,7 @@ def driver_cases(comm: MPI.Comm, work: Path) -> dict:
 def main() -> None:
     comm = MPI.COMM_WORLD
     res: dict = {"ranks": comm.size}
+    res["closures"] = closure_cases(comm)
     if len(sys.argv) > 1:
         res["driver"] = driver_cases(comm, Path(sys.argv[1]))
     n = cloud()[0].shape[0]

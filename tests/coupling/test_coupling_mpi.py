@@ -86,6 +86,15 @@ def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
 
 
+def test_mpi_closure_values_on_a_two_rank_mesh_equal_the_numpy_path(res):
+    # the closure laws (tests/vans/test_closure_*.py: each against its paper on 1 rank) assembled as UFL over
+    # a mesh shared by 2 ranks equal their numpy values cell by cell (72 terms summed: round-off)
+    assert set(res["closures"]) == {"lacaze xi=3", "di felice", "beetstra", "gidaspow", "series order 3",
+                                    "krieger-dougherty", "eilers"}
+    for law, rel in res["closures"].items():
+        assert rel < 1e-12, (law, rel)
+
+
 def test_mpi_admitted_vans_scene_starts_running_on_two_ranks(res):
     # the property test's VANS scene (tests/runs/test_scene_admitted.py, seed 5; 1 rank: slow) on 2 ranks and
     # the distributed DEM: it starts running, and the per-grain forces gathered by id are every grain once,
