@@ -119,8 +119,9 @@ class HydroForceWriter:
     """``hydro_forces/record_<k>.npz`` of a run folder: the force on each grain at record k (rank 0 writes).
 
     Each file holds ``t`` (run time since the release [s]), ``t_star`` (t√(g/H_i)), ``ids`` (the grains'
-    ids, sorted, (N,)), ``x`` (their positions [m], (N, 3)), ``radius`` (their radii [m], (N,)) and ``F`` (the hydrodynamic force on each
-    [N], (N, 3); what it is, is the fluid model's `record` docstring). k is the row of timeseries.csv.
+    ids, sorted, (N,)), ``x`` (their positions [m], (N, 3)), ``radius`` (their radii [m], (N,)) and
+    ``F`` (the hydrodynamic force on each [N], (N, 3); what it is, is the fluid model's `record`
+    docstring). k is the row of timeseries.csv.
     The first file a writer writes removes those of higher k (left by a killed run that was resumed from
     an earlier checkpoint), so that the folder never holds records of two runs.
 
