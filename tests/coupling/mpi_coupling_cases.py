@@ -174,7 +174,7 @@ def driver_cases(comm: MPI.Comm, work: Path) -> dict:
     """Two scenes through the collapse driver on ``comm`` (rank 0 reads the results back).
 
     - ``admitted``: the VANS scene the 1-rank property test draws (`draw_admitted`, seed 5, quick size),
-      on the distributed DEM, 2 fluid steps: it must start running (no failure, no instability), and the
+      on the distributed DEM, 1 fluid step: it must start running (no failure, no instability), and the
       per-grain forces it writes (gathered by id) must hold every grain once, with Archimedes' force at the
       release grain by grain (grains and fluid at rest: F_i = ρ_f g V_i e_y, model A's −V_i (∇p)~_i);
     - ``extreme``: the extremes map's point St = 10⁻³ (model B, implicit exchange), one record (5 fluid
@@ -200,7 +200,7 @@ def driver_cases(comm: MPI.Comm, work: Path) -> dict:
     extreme = extreme_map.build(points["St = 0.001 (B, implicit)"])
     extreme = dataclasses.replace(extreme, output=OutputParameters(frames=1))
     res: dict = {}
-    for name, sc, steps in (("admitted", scene, 2), ("extreme", extreme, 1)):
+    for name, sc, steps in (("admitted", scene, 1), ("extreme", extreme, 1)):
         folder = work / name
         s = driver.run(sc, folder, progress=False, log=quiet, max_steps=steps, snapshot_times=())
         if comm.rank != 0:

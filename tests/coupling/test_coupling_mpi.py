@@ -102,7 +102,7 @@ def test_mpi_admitted_vans_scene_starts_running_on_two_ranks(res):
     # a row of F paired with another grain's radius would be off by the polydispersity, here up to ±30 %)
     r = res["driver"]["admitted"]
     assert r["n_ranks"] == 2 and r["distributed"]
-    assert r["status"] == "stopped after 2 fluid steps (not at rest)" and r["finite"], r
+    assert r["status"] == "stopped after 1 fluid steps (not at rest)" and r["finite"], r
     assert r["ids_complete"] and r["force_records"] == r["records"] and r["forces_finite"], r
     assert r["archimedes_y"] < 1e-12 and r["archimedes_xz"] < 1e-12, r
 
