@@ -74,7 +74,8 @@ def test_drag_error_refuses_other_grains_and_another_column(tmp_path):
     x = np.zeros((4, 3))
     x[2, 0] = D
     _forces(tmp_path / "other_column", t, F, x=x)
-    with pytest.raises(ValueError, match=r"start up to 1 d from those of the reference .* \(allowed 0.25 d\)"):
+    with pytest.raises(ValueError, match=r"start up to 1 d from those of the reference .* "
+                                         r"\(allowed 0.25 d\)"):
         drag_error(tmp_path / "other_column", tmp_path / "ref", D)
     # a run without forces (dry): no drag error, no refusal
     (tmp_path / "dry").mkdir()
