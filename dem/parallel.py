@@ -129,6 +129,9 @@ class DistributedSimulation:
         halo: the halo width h [m].
         n_migrated: grains this rank sent to a neighbour so far.
         n_springs_migrated: tangential springs that arrived with migrants on this rank so far.
+        restored_exactly: after :meth:`from_state_dict` or :meth:`load_state_dict`: whether the layout of
+            the saved run (slabs, owned orders) was restored, so that the run continues bit for bit; None
+            for a run that was not restored.
     """
 
     # False only in the tests' control: the migrants arrive without their tangential springs
@@ -184,6 +187,7 @@ class DistributedSimulation:
         self.n_rebuilds = 0
         self.n_migrated = 0
         self.n_springs_migrated = 0
+        self.restored_exactly: bool | None = None
         # wall seconds of this rank in step(): rebuilds (migration, ghosts, lists), ghost updates, the
         # reductions (their waits include the other ranks' imbalance), and everything else (the kernels)
         # compute_cpu: process (CPU) time of the kernels alone (kick–drift, forces, final kick), which the
@@ -269,6 +273,11 @@ class DistributedSimulation:
                 d[k] = np.array(restore[k], dtype=np.float64).reshape(d[k].shape)
             self._springs = (np.asarray(restore["spring_keys"], dtype=np.int64),
                              np.asarray(restore["spring_xi"], dtype=np.float64).reshape(-1, 3))
+            # per-grain arrays that must follow the grains through the distribution (an exact restart:
+            # the positions of now, while the layout is rebuilt at the reference positions)
+            for k, v in restore.items():
+                if k.startswith(CARRIED_PREFIX):
+                    d[k] = np.asarray(v)
         self._pending = d
 
     def _setup(self, skin: float | None, bounds: np.ndarray | None, support: float) -> None:
@@ -1014,17 +1023,25 @@ class DistributedSimulation:
 
         Every grain's per-grain arrays by global id (positions, velocities, spins, the predicted velocities,
         the forces of the last evaluation, the external inputs, the wall springs), the tangential springs
-        keyed by global-id pair, the walls and gate, time, counters, Δt and the energy guard.
-        :meth:`from_state_dict` continues the run on any number of ranks; the continuation agrees with the
-        uninterrupted run to round-off (its neighbour lists are rebuilt at the restart), not bit for bit.
-        The root holds every grain while it writes: a checkpoint, not the time loop.
+        keyed by global-id pair, the walls and gate, time, counters, Δt and the energy guard; and the
+        layout of the last rebuild: each grain's rank and slot in that rank's owned order (``grain.rank``,
+        ``grain.slot``), its position now (``grain.x_now``, not wrapped), the slab bounds, and per rank
+        (``rank.*``) the energy guard, the wall forces, the migration counters and whether the velocities
+        were edited since the last step.
+
+        :meth:`from_state_dict` on as many ranks rebuilds that layout (the same slabs, owned order, ghosts,
+        neighbour lists and springs): the continuation is bit-identical to the uninterrupted run. On another
+        number of ranks it balances new slabs and agrees to round-off (the forces are summed in another
+        order). The root holds every grain while it writes: a checkpoint, not the time loop.
         """
         n = self._n_own
         keys, h = history_records(self._start, self._nbr, self._hist, self._gid, n, self._n_ids)
         part = {k: getattr(self, "_" + k)[:n] for k in VEC_FIELDS + SCALAR_FIELDS}
         part["x"] = self._wrapped_x()
         part.update(gid=self._gid[:n], whist=self._whist[:n], spring_keys=keys, spring_xi=h,
-                    work=self._guard[[GUARD_WORK, GUARD_WORK_POS]], wf=self._wf, wf_sum=self._wf_sum)
+                    work=self._guard[[GUARD_WORK, GUARD_WORK_POS]], wf=self._wf, wf_sum=self._wf_sum,
+                    x_now=self._x[:n], guard=self._guard,
+                    counters=np.array([self.n_migrated, self.n_springs_migrated, int(self._v_edited)]))
         parts = self.comm.gather(part, root=root)
         if self.rank != root:
             return None
@@ -1032,25 +1049,33 @@ class DistributedSimulation:
         srt = np.argsort(gid, kind="stable")
         d: dict[str, Any] = {"format": DIST_FORMAT, "contact": _contact_json(self.contact),
                              "grain.gid": gid[srt]}
-        for k in VEC_FIELDS + SCALAR_FIELDS + ("whist",):
+        for k in VEC_FIELDS + SCALAR_FIELDS + ("whist", "x_now"):
             d[f"grain.{k}"] = np.concatenate([q[k] for q in parts])[srt]
-        # an owned–ghost pair is on both owners' lists: one spring per key
-        sk = np.concatenate([q["spring_keys"] for q in parts])
-        sh = np.concatenate([q["spring_xi"] for q in parts])
-        uk, first = np.unique(sk, return_index=True)
-        d["spring_keys"], d["spring_xi"] = uk, sh[first]
+        d["grain.rank"] = np.concatenate([np.full(q["gid"].size, k, dtype=np.int64)
+                                          for k, q in enumerate(parts)])[srt]
+        d["grain.slot"] = np.concatenate([np.arange(q["gid"].size, dtype=np.int64) for q in parts])[srt]
+        # each rank's springs as it holds them (rank by rank, ``spring_rank_ptr``): an owned–ghost pair is on
+        # both owners' lists, and the two copies may differ in the last bit (each rank sums its own terms)
+        d["spring_keys"] = np.concatenate([q["spring_keys"] for q in parts])
+        d["spring_xi"] = np.concatenate([q["spring_xi"] for q in parts])
+        d["spring_rank_ptr"] = np.concatenate([[0], np.cumsum([q["spring_keys"].size for q in parts])])
         work = np.sum([q["work"] for q in parts], axis=0)
         d["guard"] = self._guard.copy()
         d["guard"][GUARD_WORK], d["guard"][GUARD_WORK_POS] = work
         d["wall_force"] = np.sum([q["wf"] for q in parts], axis=0)
         d["wall_force_sum"] = np.sum([q["wf_sum"] for q in parts], axis=0)
+        d["rank.guard"] = np.array([q["guard"] for q in parts])
+        d["rank.wall_force"] = np.array([q["wf"] for q in parts])
+        d["rank.wall_force_sum"] = np.array([q["wf_sum"] for q in parts])
+        d["rank.counters"] = np.array([q["counters"] for q in parts], dtype=np.int64)
         dom = self.domain
         d.update({"domain.lower": dom.lower, "domain.upper": dom.upper,
                   "domain.periodic": np.array(dom.periodic), "domain.wall_names": np.array(self._wall_names),
                   "domain.wall_points": self._wall_p.copy(), "domain.wall_normals": self._wall_n.copy(),
                   "domain.wall_active": self._wall_on.copy(), "gravity": self.gravity.copy(),
                   "time": self.time, "n_steps": self.n_steps, "n_rebuilds": self.n_rebuilds, "dt": self._dt,
-                  "skin": self.skin, "halo": self.halo, "n_ids": self._n_ids,
+                  "dt_safety": self.dt_safety, "skin": self.skin, "halo": self.halo, "n_ids": self._n_ids,
+                  "bounds": self.bounds.copy(), "n_ranks": self.size,
                   "wall_force_steps": self._wf_steps, "energy_guard": int(self._energy_guard)})
         return d
 
@@ -1059,7 +1084,10 @@ class DistributedSimulation:
                         bounds: np.ndarray | None = None) -> DistributedSimulation:
         """Continue a :meth:`state_dict` (held by ``root``; None elsewhere) on the ranks of ``comm``.
 
-        The slabs are balanced anew for this rank count unless ``bounds`` are given.
+        On as many ranks as wrote it (and ``bounds`` None) the layout of its last rebuild is restored and
+        the run continues bit for bit (:attr:`restored_exactly` says that the owned orders came out as
+        saved). Otherwise the slabs are balanced anew for this rank count unless ``bounds`` are given, and
+        the run continues to round-off.
 
         Raises:
             ValueError: a dict of another format (on every rank).
@@ -1072,7 +1100,8 @@ class DistributedSimulation:
                     f"(format {fmt!r}; allowed {DIST_FORMAT!r})"}
             if head["error"] is None:
                 head.update({k: v for k, v in d.items() if not k.startswith("grain.")
-                             and k not in ("spring_keys", "spring_xi")})
+                             and k not in ("spring_keys", "spring_xi", "spring_rank_ptr")})
+                head["has_layout"] = "grain.slot" in d and "bounds" in d
         head = comm.bcast(head, root=root)
         if head["error"] is not None:
             raise ValueError(head["error"])
@@ -1082,25 +1111,56 @@ class DistributedSimulation:
                      head["domain.wall_active"], strict=True)]
         domain = Domain(np.asarray(head["domain.lower"]), np.asarray(head["domain.upper"]),
                         tuple(bool(p) for p in head["domain.periodic"]), walls)
+        exact = bounds is None and bool(head.get("has_layout")) and int(head.get("n_ranks", -1)) == comm.size
         mine = comm.Get_rank() == root
         n = int(np.asarray(d["grain.gid"]).size) if mine else 0
-        pick = (lambda k: np.asarray(d[f"grain.{k}"])) if mine else None
+        order = None
+        if mine:
+            # the exact layout: grains by (rank, slot), so that each rank receives its owned order of then
+            order = (np.lexsort((np.asarray(d["grain.slot"]), np.asarray(d["grain.rank"]))) if exact
+                     else np.arange(n))
+        pick = (lambda k: np.asarray(d[f"grain.{k}"])[order]) if mine else None
         restore: dict[str, np.ndarray] = {}
         for k in VEC_FIELDS:
             restore[k] = pick(k) if mine else np.zeros((0, 3))
         for k in SCALAR_FIELDS:
             restore[k] = pick(k) if mine else np.zeros(0)
         restore["whist"] = pick("whist") if mine else np.zeros((0, len(walls), 3))
-        restore["spring_keys"] = np.asarray(d["spring_keys"]) if mine else np.zeros(0, dtype=np.int64)
-        restore["spring_xi"] = np.asarray(d["spring_xi"]) if mine else np.zeros((0, 3))
+        keys = np.asarray(d["spring_keys"], dtype=np.int64) if mine else np.zeros(0, dtype=np.int64)
+        xi = np.asarray(d["spring_xi"], dtype=np.float64).reshape(-1, 3) if mine else np.zeros((0, 3))
+        own_springs = None
+        if mine and "spring_rank_ptr" in d:
+            ptr = np.asarray(d["spring_rank_ptr"], dtype=np.int64)
+            own_springs = [(keys[ptr[q]:ptr[q + 1]], xi[ptr[q]:ptr[q + 1]]) for q in range(ptr.size - 1)]
+            keys, first = np.unique(keys, return_index=True)     # one spring per pair (the lower rank's)
+            xi = xi[first]
+        if exact:
+            keys, xi = keys[:0], xi[:0]     # each rank gets its own springs after the construction
+        restore["spring_keys"], restore["spring_xi"] = keys, xi
+        if exact:
+            # the grains at the positions of the last rebuild (x_ref): distributed, cell-sorted (a stable
+            # sort of the saved order) and listed as they were then; their positions of now follow them
+            restore["x"] = restore["xref"].copy()
+            restore[CARRIED_PREFIX + "x_now"] = pick("x_now") if mine else np.zeros((0, 3))
+            bounds = np.asarray(head["bounds"], dtype=np.float64)
         state = ParticleState(restore["x"].copy(), restore["v"].copy(), restore["w"].copy(),
                               restore["rad"].copy(), restore["density"].copy())
-        gid = np.asarray(d["grain.gid"], dtype=np.int64) if mine else np.zeros(0, dtype=np.int64)
+        gid = np.asarray(d["grain.gid"], dtype=np.int64)[order] if mine else np.zeros(0, dtype=np.int64)
+        expected = None
+        if exact and mine:
+            ranks = np.asarray(d["grain.rank"])[order]
+            expected = [gid[ranks == q] for q in range(comm.size)]
         sim = cls(state, contact, domain, comm=comm, global_ids=gid[:n], gravity=head["gravity"],
-                  dt=float(head["dt"]), skin=float(head["skin"]), bounds=bounds,
-                  support=float(head["halo"]), energy_guard=bool(int(head["energy_guard"])), _restore=restore)
+                  dt=float(head["dt"]), dt_safety=float(head.get("dt_safety", 20.0)),
+                  skin=float(head["skin"]), bounds=bounds, support=float(head["halo"]),
+                  energy_guard=bool(int(head["energy_guard"])), _restore=restore)
         sim.time = float(head["time"])
         sim.n_steps = int(head["n_steps"])
+        sim._wf_steps = int(head["wall_force_steps"])
+        if exact:
+            sim._restore_layout(head, comm.scatter(expected, root=root), comm.scatter(own_springs, root=root))
+            return sim
+        sim.restored_exactly = False
         sim.n_rebuilds = int(head["n_rebuilds"]) + 1
         sim._guard[:] = np.asarray(head["guard"])
         if comm.Get_rank() != root:
@@ -1109,5 +1169,38 @@ class DistributedSimulation:
         else:
             sim._wf[:] = np.asarray(head["wall_force"])
             sim._wf_sum[:] = np.asarray(head["wall_force_sum"])
-        sim._wf_steps = int(head["wall_force_steps"])
         return sim
+
+    def _restore_layout(self, head: dict[str, Any], expected: np.ndarray,
+                        springs: tuple[np.ndarray, np.ndarray]) -> None:
+        """After the construction of an exact restart: positions, ghosts, springs and per-rank state."""
+        n = self._n_own
+        keys, xi = springs
+        srt = np.argsort(keys, kind="stable")
+        fill_history(self._start, self._nbr, self._gid, n, self._n_ids, np.ascontiguousarray(keys[srt]),
+                     np.ascontiguousarray(xi[srt]), self._hist)
+        self._x[:n] = self._carried.pop("x_now")
+        # the ghosts as the last step left them: the owners' x, v*, ω* of now
+        MPI.Request.Waitall(self._start_ghost_update())
+        unpack_ghosts(self._recv, self._gorder, n, self._x, self._vpr, self._wpr)
+        r = self.rank
+        self._guard[:] = np.asarray(head["rank.guard"])[r]
+        self._wf[:] = np.asarray(head["rank.wall_force"])[r]
+        self._wf_sum[:] = np.asarray(head["rank.wall_force_sum"])[r]
+        c = np.asarray(head["rank.counters"])[r]
+        self.n_migrated, self.n_springs_migrated, self._v_edited = int(c[0]), int(c[1]), bool(c[2])
+        self.n_rebuilds = int(head["n_rebuilds"])
+        same = np.array_equal(self._gid[:n], np.asarray(expected))
+        self.restored_exactly = bool(self.comm.allreduce(same, op=MPI.LAND))
+
+    def load_state_dict(self, d: dict[str, Any] | None, root: int = 0) -> None:
+        """Continue the run of a :meth:`state_dict` in this object (collective; ``d`` is read on ``root``).
+
+        As :meth:`from_state_dict`, in place, so that whoever holds this object (a coupling) steps the
+        restored run. The wall-time counters (:attr:`timers`) go on from this object's.
+        """
+        new = type(self).from_state_dict(d if self.rank == root else None, comm=self.comm, root=root)
+        timers = self.timers
+        self.__dict__.clear()
+        self.__dict__.update(new.__dict__)
+        self.timers = timers
