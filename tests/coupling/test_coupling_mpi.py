@@ -16,6 +16,14 @@ only the DEM's cell sort permutes the grains: not carrying the arrays gives Δx 
 after 12 steps; on two ranks the arrays no longer match the owned grains in size). The exchange ledger
 (fluid loss = grain gain + pending, module docstring of vansfem/coupling/step.py) must close to round-off on
 both.
+
+Checkpoint of the distributed run: the state at step 6 of 12 (the DEM's, solver's, projector's and coupling's
+``state_dict`` through an in-memory .npz), restored into a new DEM, mesh, solver, projector and coupling and
+run to step 12, against the uninterrupted run. The DEM's layout must come back as saved (then the DEM and the
+coupling's per-grain arrays are restored bit for bit); the resumed run must agree to the same bar as the
+distributed run with the replicated one (10 δ_order plus the floors): MUMPS on two ranks is not
+bit-reproducible (docs/reliability.md, "Checkpoints"), so the fluid of the resumed run may differ in the last
+bits. The control, resumed with ũ_i dropped, must be far off.
 """
 
 import json
@@ -71,20 +79,33 @@ def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
 
 
-def test_mpi_scene_key_dem_distributed_is_refused_where_not_supported(tmp_path):
-    # in-process, no run: the distributed DEM is for VANS scenes, and its coupled runs have no checkpoints
-    from vansfem.runs.driver import run
+@pytest.mark.parametrize("exchange", EXCHANGES)
+def test_mpi_distributed_coupled_checkpoint_resumes_as_the_uninterrupted_run(res, exchange):
+    r = res[exchange]
+    assert r["restored_exactly"], r                  # the DEM's slabs and owned orders as saved
+    back, order = r["resumed"], r["shuffled"]
+    assert back["dx_d"] <= 10 * order["dx_d"] + FLOOR_X, r
+    assert back["dv"] <= 10 * order["dv"] + FLOOR_V, r
+    for key in ("dloss", "dgain"):
+        assert back[key] <= 10 * order[key] + 1e-14, (key, r)
+    if exchange == "semi-implicit":
+        # the bar discriminates: without the lagged ũ_i the resumed run is far off (measured 0.14 d)
+        assert r["resumed_without_u_tilde"]["dx_d"] > 1e3 * (10 * order["dx_d"] + FLOOR_X), r
+
+
+def test_mpi_scene_key_dem_distributed_default_and_refusal():
+    # in-process, no run: the distributed DEM is for VANS scenes; omitted, it is the multi-rank default
+    from vansfem.runs.preparation import uses_distributed_dem
     from vansfem.runs.scene import Scene, SceneError
 
     with pytest.raises(SceneError, match=r"dem.distributed = True is out of range: allowed false for "
                                          r"fluid.model = 'none'"):
         Scene.from_dict({"dem": {"distributed": True}})
-    scene = Scene.from_dict({"fluid": {"model": "A", "stokes": 0.5, "density_ratio": 1.6},
-                             "dem": {"distributed": True}})
-    with pytest.raises(ValueError, match=r"checkpoint_every = 1.0 is out of range for dem.distributed = "
-                                         r"true: allowed None"):
-        run(scene, tmp_path / "run", checkpoint_every=1.0, progress=False)
-    assert not (tmp_path / "run").exists()
+    vans = {"fluid": {"model": "A", "stokes": 0.5, "density_ratio": 1.6}}
+    assert [uses_distributed_dem(Scene.from_dict(vans), n) for n in (1, 2, 4)] == [False, True, True]
+    assert not uses_distributed_dem(Scene.from_dict({**vans, "dem": {"distributed": False}}), 2)
+    assert uses_distributed_dem(Scene.from_dict({**vans, "dem": {"distributed": True}}), 1)
+    assert not uses_distributed_dem(Scene.from_dict({}), 2)                  # dry: replicated
 
 
 @pytest.mark.slow

@@ -36,6 +36,15 @@ def _close(x, y, rtol: float = 1e-12) -> bool:
     return x == y
 
 
+def _no_wall(x):
+    """x without the wall times at any depth (the distributed DEM's per-rank ``timings_s``)."""
+    if isinstance(x, dict):
+        return {k: _no_wall(v) for k, v in x.items() if k not in WALL}
+    if isinstance(x, list):
+        return [_no_wall(v) for v in x]
+    return x
+
+
 def main(out: Path, kinds: list[str]) -> None:
     comm = MPI.COMM_WORLD
     quiet = lambda *a, **k: None  # noqa: E731
@@ -50,6 +59,7 @@ def main(out: Path, kinds: list[str]) -> None:
         comm.barrier()
         b = run(None, progress=False, log=quiet, resume=resumed)
         if comm.rank == 0:
+            a, b = _no_wall(a), _no_wall(b)
             xa, xb = (np.load(p / "final_positions.npy") for p in (full, resumed))
             exact = sorted(k for k in a if k not in WALL and json.dumps(a[k], default=str)
                            != json.dumps(b.get(k), default=str))
@@ -60,6 +70,7 @@ def main(out: Path, kinds: list[str]) -> None:
             result[kind] = {"dx_over_d": float(np.abs(xa - xb).max() / a["si"]["d"]), "differ": differ,
                             "round_off": [k for k in exact if k not in differ],
                             "n_ranks": b["n_ranks"], "fluid_steps": b["fluid_steps"],
+                            "distributed_dem": "distributed_dem" in b,
                             "runout": a["runout"]}
     if comm.rank == 0:
         print("RESULT " + json.dumps(result), flush=True)

@@ -318,6 +318,8 @@ def _two_rank_resumes(run_mpi, tmp_path: Path, kinds: list[str]) -> None:
         r = result[kind]
         assert r["n_ranks"] == 2 and r["fluid_steps"] == case["max_steps"]
         assert r["dx_over_d"] <= 1e-12 and r["differ"] == [], r
+        # a VANS scene on 2 ranks runs the distributed DEM (dem.distributed omitted), the IBM one does not
+        assert r["distributed_dem"] == kind.startswith("vans"), r
     # the 2-rank checkpoint on 1 rank: refused in one line naming both counts
     from vansfem.runs.driver import run
 

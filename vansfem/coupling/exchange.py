@@ -14,14 +14,21 @@ mesh rank whose owned cells its kernel support reaches. A **bounding-box exchang
   to the owner (the reverse ``Alltoallv``) and are summed there.
 
 The DEM ranks and the mesh ranks are the ranks of one communicator (rank p holds slab p and mesh part p).
+
+Checkpoints (vansfem/runs/checkpoint.py): the per-grain arrays of the owners are gathered on one rank by
+global id (`gather_by_id`, the layout of the replicated run's arrays) and scattered back to the owners of a
+restored run (`scatter_by_id`); the routing of the last projection is saved with the global ids of the
+grains it sent (`GrainExchange.state_dict`), so that it is valid for the owners' order after the restore.
 """
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from mpi4py import MPI
 
-__all__ = ["GrainExchange"]
+__all__ = ["GrainExchange", "gather_by_id", "scatter_by_id"]
 
 
 class GrainExchange:
@@ -58,6 +65,7 @@ class GrainExchange:
         self.n_visitors = 0
         self.visitor_ids = np.zeros(0, dtype=np.int64)
         self.sent = 0
+        self._send_ids = np.zeros(0, dtype=np.int64)
 
     def route(self, x: np.ndarray, ids: np.ndarray, columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Send each owned grain to the ranks that need it; return the visitors' (x, columns), id-sorted.
@@ -76,6 +84,7 @@ class GrainExchange:
         dest, src = np.nonzero(inside.T)          # grouped by destination rank, grains in owned order
         counts = np.bincount(dest, minlength=self.size).astype(np.int64)
         self._send_idx = src
+        self._send_ids = np.asarray(ids, dtype=np.int64).reshape(-1)[src]
         self._send_counts = counts
         self._recv_counts = np.empty(self.size, dtype=np.int64)
         self.comm.Alltoall(counts, self._recv_counts)
@@ -121,6 +130,91 @@ class GrainExchange:
     def sum_over_ranks(self, values: np.ndarray) -> np.ndarray:
         """The sum over all copies of each grain, on every copy (n_visitors, k). Collective."""
         return self.to_visitors(self.to_owners(values))
+
+
+    _ROUTING = ("send_ids", "send_counts", "recv_counts", "order", "visitor_ids")
+
+    def state_dict(self) -> dict[str, Any]:
+        """The routing of the last :meth:`route` on this rank (npz-storable), the sent grains by global id.
+
+        What :meth:`to_owners` and :meth:`to_visitors` read before the next route: after a restore the
+        kernel averages of the next step's start (φ_i) come back to the owners as in the uninterrupted run.
+        """
+        out: dict[str, Any] = {k: np.asarray(getattr(self, ("" if k == "visitor_ids" else "_") + k)).copy()
+                               for k in self._ROUTING}
+        out.update(n_owned=int(self.n_owned), n_visitors=int(self.n_visitors), sent=int(self.sent))
+        return out
+
+    def load_state_dict(self, d: dict[str, Any], owned_ids: np.ndarray) -> None:
+        """Restore a :meth:`state_dict` for this rank's owned grains ``owned_ids`` (their order now).
+
+        Raises:
+            ValueError: a grain the saved routing sent is not owned here (another run or rank count).
+        """
+        owned = np.asarray(owned_ids, dtype=np.int64).reshape(-1)
+        send_ids = np.asarray(d["send_ids"], dtype=np.int64).reshape(-1)
+        srt = np.argsort(owned, kind="stable")
+        pos = np.minimum(np.searchsorted(owned[srt], send_ids), max(owned.size - 1, 0))
+        found = not send_ids.size or np.array_equal(owned[srt][pos], send_ids)
+        if owned.size != int(d["n_owned"]) or not found:
+            raise ValueError(f"the saved grain routing does not match this rank's {owned.size} owned grains "
+                             f"(saved for {int(d['n_owned'])})")
+        self._send_idx = srt[pos] if send_ids.size else np.zeros(0, dtype=np.int64)
+        self._send_ids = send_ids
+        self._send_counts = np.asarray(d["send_counts"], dtype=np.int64)
+        self._recv_counts = np.asarray(d["recv_counts"], dtype=np.int64)
+        self._order = np.asarray(d["order"], dtype=np.int64)
+        self.visitor_ids = np.asarray(d["visitor_ids"], dtype=np.int64)
+        self.n_owned, self.n_visitors, self.sent = int(d["n_owned"]), int(d["n_visitors"]), int(d["sent"])
+
+
+def gather_by_id(comm: MPI.Comm, ids: np.ndarray, arrays: dict[str, np.ndarray],
+                 root: int = 0) -> dict[str, np.ndarray] | None:
+    """Every rank's per-grain ``arrays`` (rows in the order of ``ids``) on ``root``, sorted by global id.
+
+    Collective. Returns ``{"ids": sorted ids, name: rows in that order}`` on ``root``, None elsewhere:
+    with the global ids 0 … N − 1 the layout of a replicated run's arrays. The root holds every grain
+    while it writes a checkpoint; the other ranks never do.
+    """
+    parts = comm.gather((np.asarray(ids, dtype=np.int64).reshape(-1), arrays), root=root)
+    if parts is None:
+        return None
+    gid = np.concatenate([p[0] for p in parts])
+    srt = np.argsort(gid, kind="stable")
+    out = {"ids": gid[srt]}
+    for name in arrays:
+        out[name] = np.concatenate([np.asarray(p[1][name]) for p in parts])[srt]
+    return out
+
+
+def scatter_by_id(comm: MPI.Comm, ids: np.ndarray, arrays: dict[str, np.ndarray] | None,
+                  root: int = 0) -> dict[str, np.ndarray]:
+    """The rows of ``arrays`` (held by ``root``, as `gather_by_id` returns them) for this rank's ``ids``.
+
+    Collective; the inverse of `gather_by_id` for the owners of a restored run, in the order of their
+    ``ids``. ``arrays`` must hold ``"ids"`` (sorted); other ranks pass None.
+
+    Raises:
+        ValueError: on every rank, when a rank asks for an id the root does not hold.
+    """
+    mine = np.asarray(ids, dtype=np.int64).reshape(-1)
+    wanted = comm.gather(mine, root=root)
+    parts: list[Any] | None = None
+    if wanted is not None:
+        saved = np.asarray(arrays["ids"], dtype=np.int64)
+        parts = []
+        for q, w in enumerate(wanted):
+            pos = np.minimum(np.searchsorted(saved, w), max(saved.size - 1, 0))
+            bad = np.flatnonzero(saved[pos] != w) if saved.size else np.arange(w.size)
+            if bad.size:
+                parts = [f"grain {int(w[bad[0]])} of rank {q} is not among the {saved.size} saved grains"] \
+                    * comm.Get_size()
+                break
+            parts.append({k: np.asarray(v)[pos] for k, v in arrays.items() if k != "ids"})
+    got = comm.scatter(parts, root=root)
+    if isinstance(got, str):
+        raise ValueError(got)
+    return got
 
 
 def _rows(values: np.ndarray) -> np.ndarray:

@@ -1072,10 +1072,21 @@ class Projector:
         report = self._report(F[:, 0], vol_particles, n_global, n_fallback)
         return ProjectedFields(self.phi, self.n, vp, beta_f, beta_v, report)
 
-    def _route(self, xp, r, v, beta, ids):
-        """Distributed mode: this rank's grains → the visitors of its cells (GrainExchange)."""
+    def _make_exchange(self) -> None:
+        """Distributed mode: the GrainExchange of this mesh partition and kernel (collective)."""
         from vansfem.coupling.exchange import GrainExchange
 
+        md, g = self._m, self._gauss
+        # a grain farther than cutoff·σ (per axis) from every quadrature point of the cells puts no
+        # weight on them; the quadrature points lie in the cells' node boxes (plus a round-off pad)
+        reach = g["R"] / g["scale"] * (1.0 + 1e-9)
+        lo = md.box_lo.min(axis=0) if md.n_cells else np.full(md.gdim, np.inf)
+        hi = md.box_hi.max(axis=0) if md.n_cells else np.full(md.gdim, -np.inf)
+        periodic = tuple(L is not None for L in self.periodic_lengths)
+        self.exchange = GrainExchange(md.comm, lo, hi, reach, periodic)
+
+    def _route(self, xp, r, v, beta, ids):
+        """Distributed mode: this rank's grains → the visitors of its cells (GrainExchange)."""
         md = self._m
         n = xp.shape[0]
         ids = np.asarray(ids).reshape(-1) if ids is not None else None
@@ -1095,14 +1106,7 @@ class Projector:
         if self._gauss is None:
             self._setup_gaussian(self.width)
         if self.exchange is None:
-            g = self._gauss
-            # a grain farther than cutoff·σ (per axis) from every quadrature point of the cells puts no
-            # weight on them; the quadrature points lie in the cells' node boxes (plus a round-off pad)
-            reach = g["R"] / g["scale"] * (1.0 + 1e-9)
-            lo = md.box_lo.min(axis=0) if md.n_cells else np.full(md.gdim, np.inf)
-            hi = md.box_hi.max(axis=0) if md.n_cells else np.full(md.gdim, -np.inf)
-            self.exchange = GrainExchange(md.comm, lo, hi, reach,
-                                          tuple(L is not None for L in self.periodic_lengths))
+            self._make_exchange()
         cols = [r[:, None]]
         if v is not None:
             cols.append(v)
@@ -1260,7 +1264,10 @@ class Projector:
         position x⁰_i and its weights, so that the reuse decisions |x_i − x⁰_i| > δ after a restore are
         those of the uninterrupted run), the kernel width and the cell locator's last cells (its
         starting guesses). Restored by :meth:`load_state_dict` on the same mesh and partition, the next
-        projections are bit-identical.
+        projections are bit-identical. Distributed mode: the particles are this rank's visitors; their
+        global ids (``cache_ids``, the key of the weight reuse) and the routing of the last projection
+        (``exchange.*``, `GrainExchange.state_dict`) are saved too; :meth:`restore_routing` takes the
+        owners' order after the restore.
         """
         out: dict[str, object] = {f"field.{k}": getattr(self, k).x.array.copy() for k in self._STATE_FIELDS}
         w = self.width
@@ -1279,6 +1286,13 @@ class Projector:
         if self._cache is not None:
             for name, a in zip(("x0", "ptr", "tgt", "w", "z"), self._cache, strict=True):
                 out[f"cache.{name}"] = np.asarray(a).copy()
+        if self.distributed:
+            out["has_cache_ids"] = int(self._cache_ids is not None)
+            if self._cache_ids is not None:
+                out["cache_ids"] = np.asarray(self._cache_ids).copy()
+            out["has_exchange"] = int(self.exchange is not None)
+            if self.exchange is not None:
+                out.update({f"exchange.{k}": v for k, v in self.exchange.state_dict().items()})
         loc = self.locator
         out.update({"locator.cells": loc.cells.copy(), "locator.xi": loc.xi.copy(),
                     "locator.owned": loc.owned.copy(), "locator.missing": loc.missing.copy(),
@@ -1310,9 +1324,30 @@ class Projector:
         names = ("x0", "ptr", "tgt", "w", "z")
         self._cache = (tuple(np.ascontiguousarray(d[f"cache.{name}"]) for name in names)
                        if int(d["has_cache"]) else None)
+        if self.distributed:
+            self._cache_ids = (np.asarray(d["cache_ids"], dtype=np.int64)
+                               if int(d.get("has_cache_ids", 0)) else None)
+            self._routing = None
+            if int(d.get("has_exchange", 0)):
+                if self.exchange is None:
+                    # collective: every rank of the run made one at its first project
+                    self._make_exchange()
+                self._routing = {k[len("exchange."):]: v for k, v in d.items() if k.startswith("exchange.")}
         loc = self.locator
         loc.cells = np.ascontiguousarray(d["locator.cells"], dtype=np.int64)
         loc.xi = np.ascontiguousarray(d["locator.xi"], dtype=float)
         loc.owned = np.asarray(d["locator.owned"], dtype=bool)
         loc.missing = np.asarray(d["locator.missing"], dtype=np.int64)
         loc.n_relocated = int(d["locator.n_relocated"])
+
+    def restore_routing(self, owned_ids: np.ndarray) -> None:
+        """Distributed mode, after :meth:`load_state_dict`: the saved routing for the owners' grains now.
+
+        Args:
+            owned_ids: this rank's owned grains' global ids, in the order the next `kernel_average`
+                returns them (the DEM's owned order after its restore).
+        """
+        routing = getattr(self, "_routing", None)
+        if routing is not None:
+            self.exchange.load_state_dict(routing, owned_ids)
+            self._routing = None

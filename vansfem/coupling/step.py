@@ -88,6 +88,7 @@ from mpi4py import MPI
 
 from dem.parallel import DistributedSimulation
 from dem.simulation import Simulation, SimulationUnstable
+from vansfem.coupling.exchange import gather_by_id, scatter_by_id
 from vansfem.coupling.projection import Projector
 from vansfem.coupling.stability import EXCHANGES, STABILITY_FACTOR, exchange_sensitivity
 from vansfem.vans.closures import ClosureRangeWarning, DragLaw, reynolds_particle
@@ -102,10 +103,6 @@ REBALANCE_IMBALANCE = 1.1
 
 PHI_PACKING_LIMIT = 0.74
 """Densest packing of equal spheres (Kepler): a projected φ above it means the run has gone wrong."""
-
-
-DISTRIBUTED_CHECKPOINT = ("checkpoints of a coupled run on the distributed DEM (dem.distributed = true) are "
-                          "not supported yet: run it without checkpoints or with dem.distributed = false")
 
 
 class _OwnedGrains:
@@ -697,42 +694,77 @@ class VANSDEMCoupling:
 
     # -- checkpoint and restart (vansfem.runs.checkpoint) -------------------------------------------
     _LEDGER = ("fluid_loss", "particle_gain", "pending", "pressure_fluid", "pressure_particles")
+    _GRAIN_ARRAYS = ("u_tilde", "gp_tilde", "debt", "beta_i", "v_ref")
+
+    def _grain_arrays(self) -> dict[str, np.ndarray]:
+        return {"u_tilde": self._u_tilde, "gp_tilde": self._gp_tilde, "debt": self._debt,
+                "beta_i": self._beta_i, "v_ref": self._v_ref}
 
     def state_dict(self) -> dict[str, Any]:
-        """The coupling's own state beyond the solver, the projector and the DEM (this rank; npz-storable).
+        """The coupling's own state beyond the solver, the projector and the DEM (npz-storable).
 
         The exchange ledger, the deferred correction owed to each grain (``debt``), the fluid the next
         sub-cycle uses (ũ_i and (∇p)~_i of t^n: the lagged pressure force), β_i of the last step, v̄_i
-        of the last sub-cycle (the implicit exchange's continuity predictor), the step count, the
-        one-time warnings already given and the wall-time split of the summary.
+        of the last sub-cycle (the implicit exchange's continuity predictor), the step and rebalance
+        counts, the one-time warnings already given and the wall-time split of the summary (this rank's).
         The solver's and the projector's states are their own `state_dict`s.
+
+        On the distributed DEM (collective) the per-grain arrays are gathered on rank 0 by global id
+        (`vansfem.coupling.exchange.gather_by_id`): there they have the replicated run's layout (rows in
+        global-id order, plus ``grain_ids``); the other ranks' dicts hold the rest only. The ledger's
+        sums are global on every rank.
         """
-        if self.distributed:
-            raise RuntimeError(DISTRIBUTED_CHECKPOINT)
         out: dict[str, Any] = {f"ledger.{k}": getattr(self.ledger, k).copy() for k in self._LEDGER}
-        out.update({"u_tilde": self._u_tilde.copy(), "gp_tilde": self._gp_tilde.copy(),
-                    "debt": self._debt.copy(), "beta_i": self._beta_i.copy(), "v_ref": self._v_ref.copy(),
-                    "n_steps": int(self.n_steps),
+        if self.distributed:
+            grains = gather_by_id(self._comm, self.sim.global_ids, self._grain_arrays())
+            if grains is not None:
+                out["grain_ids"] = grains.pop("ids")
+                out.update(grains)
+        else:
+            out.update({k: v.copy() for k, v in self._grain_arrays().items()})
+        out.update({"n_steps": int(self.n_steps), "n_rebalances": int(self.n_rebalances),
                     "warned": int(self._warned), "warned_re": int(self._warned_re)})
         out.update({f"timings.{k}": float(v) for k, v in self.timings.items()})
         return out
 
     def load_state_dict(self, d: dict[str, Any]) -> None:
-        """Restore a :meth:`state_dict` (the same grains: N checked)."""
+        """Restore a :meth:`state_dict` (the same grains: N checked).
+
+        On the distributed DEM (collective; the DEM restored first): rank 0's dict holds the per-grain
+        arrays, which go to the grains' owners now (`vansfem.coupling.exchange.scatter_by_id`), and the
+        projector's saved routing is matched to the owners' order (`Projector.restore_routing`).
+        """
         if self.distributed:
-            raise RuntimeError(DISTRIBUTED_CHECKPOINT)
-        n = self.sim.n_particles
-        saved = np.asarray(d["debt"]).shape
-        if saved != (n, 3):
-            raise ValueError(f"coupling checkpoint of {saved[0]} grains, this run has {n}")
+            comm = self._comm
+            n = self.sim.n_particles
+            grains = None
+            msg = None
+            if comm.Get_rank() == 0:
+                saved = np.asarray(d.get("debt", np.zeros((0, 3)))).shape
+                if saved != (n, 3):
+                    msg = f"coupling checkpoint of {saved[0]} grains, this run has {n}"
+                grains = {"ids": np.asarray(d.get("grain_ids", np.zeros(0, np.int64)), dtype=np.int64),
+                          **{k: np.asarray(d[k], dtype=float) for k in self._GRAIN_ARRAYS if k in d}}
+            msg = comm.bcast(msg, root=0)
+            if msg is not None:
+                raise ValueError(msg)
+            mine = scatter_by_id(comm, self.sim.global_ids, grains)
+            self.projector.restore_routing(self.sim.global_ids)
+        else:
+            n = self.sim.n_particles
+            saved = np.asarray(d["debt"]).shape
+            if saved != (n, 3):
+                raise ValueError(f"coupling checkpoint of {saved[0]} grains, this run has {n}")
+            mine = d
         for k in self._LEDGER:
             setattr(self.ledger, k, np.array(d[f"ledger.{k}"], dtype=float))
-        self._u_tilde = np.array(d["u_tilde"], dtype=float)
-        self._gp_tilde = np.array(d["gp_tilde"], dtype=float)
-        self._debt = np.array(d["debt"], dtype=float)
-        self._beta_i = np.array(d["beta_i"], dtype=float)
-        self._v_ref = np.array(d["v_ref"], dtype=float)
+        self._u_tilde = np.array(mine["u_tilde"], dtype=float)
+        self._gp_tilde = np.array(mine["gp_tilde"], dtype=float)
+        self._debt = np.array(mine["debt"], dtype=float)
+        self._beta_i = np.array(mine["beta_i"], dtype=float)
+        self._v_ref = np.array(mine["v_ref"], dtype=float)
         self.n_steps = int(d["n_steps"])
+        self.n_rebalances = int(d.get("n_rebalances", 0))
         self._warned = bool(d["warned"])
         self._warned_re = bool(d["warned_re"])
         for k in self.timings:

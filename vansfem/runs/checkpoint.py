@@ -14,11 +14,15 @@ the previous one (``os.replace``: a reader never sees half a checkpoint). Its ke
 * ``text.timeseries`` and ``text.profiles``: the two CSV files as they were at the checkpoint (a run
   killed after it may have appended rows, which the resumed run writes again);
 * ``dem.*``: `dem.simulation.Simulation.state_dict` (positions, velocities, spins, tangential springs,
-  neighbour lists, walls and gate, time, counters);
+  neighbour lists, walls and gate, time, counters), or on the distributed DEM
+  `dem.parallel.DistributedSimulation.state_dict` (the same by global id, gathered on rank 0, with the
+  layout of its last rebuild: ``dem.grain.*``, ``dem.spring_*``);
 * ``fluid.*``: the fluid model's state (``state_dict`` of the model; none for a dry run): ``fluid.model``
   (JSON of the model's counters), and per rank k ``fluid.r<k>.*`` the arrays of that rank's part of the
   mesh (`gather_rank_states`) with ``fluid.r<k>.fingerprint``, a hash of its dof coordinates
-  (`dof_fingerprint`): a resume runs on as many ranks, on the same mesh, or is refused in one line;
+  (`dof_fingerprint`): a resume runs on as many ranks, on the same mesh, or is refused in one line. On
+  the distributed DEM the coupling's per-grain arrays are rank 0's, by global id (``fluid.r0.coupling.*``,
+  the replicated run's layout; `vansfem.coupling.exchange.gather_by_id`);
 * ``snap.<k>.<field>``: the figure-8 snapshots taken so far.
 """
 
@@ -69,8 +73,24 @@ def _value(v: np.ndarray) -> Any:
     return v
 
 
-def read_checkpoint(folder: str | Path) -> dict[str, Any]:
-    """Read the checkpoint of a run folder.
+def _needed(key: str, rank: int | None) -> bool:
+    """Whether ``rank`` reads ``key``: its own fluid part, and the distributed DEM's grains on rank 0 only."""
+    if rank is None:
+        return True
+    head, _, rest = key.partition(".")
+    if head == "fluid" and rest.startswith("r"):
+        part = rest.partition(".")[0]
+        if part[1:].isdigit() and int(part[1:]) != rank:
+            return False
+    # the distributed DEM's per-grain arrays (the serial Simulation has no such keys): rank 0 scatters them
+    return not (head == "dem" and rank != 0 and rest.startswith(("grain.", "spring_")))
+
+
+def read_checkpoint(folder: str | Path, rank: int | None = None) -> dict[str, Any]:
+    """Read the checkpoint of a run folder (with ``rank``: only what that MPI rank restores).
+
+    A rank reads its own part of the fluid (``fluid.r<rank>.*``) and the shared keys; the per-grain arrays
+    of the distributed DEM are read by rank 0 alone, so that no other rank ever holds every grain.
 
     Returns:
         ``driver`` (dict), ``texts`` (dict of str), ``dem`` and ``fluid`` (dicts of arrays and scalars),
@@ -85,7 +105,7 @@ def read_checkpoint(folder: str | Path) -> dict[str, Any]:
                        "vansfem run SCENE --checkpoint-every T)")
     try:
         with np.load(path, allow_pickle=False) as f:
-            raw = {k: f[k] for k in f.files}
+            raw = {k: f[k] for k in f.files if _needed(k, rank)}
         if str(raw.get("format")) != FORMAT:
             raise ValueError(f"format {str(raw.get('format'))!r}, expected {FORMAT!r}")
         out: dict[str, Any] = {"driver": json.loads(str(raw["driver"])), "texts": {}, "dem": {}, "fluid": {}}

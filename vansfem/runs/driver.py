@@ -377,6 +377,9 @@ class _Run:
         def checkpoint() -> None:
             with collective(comm, "writing a checkpoint"):
                 fluid_state = model.state_dict()
+                # the distributed DEM gathers its grains on rank 0 by global id (every rank takes part)
+                dem_state = (sim.state_dict() if rank == 0 or getattr(sim, "collective_state", False)
+                             else None)
                 if rank == 0:
                     driver_state = {
                         "t_release": self.t_release, "steps": loop.steps, "next_frame": loop.next_frame,
@@ -388,7 +391,7 @@ class _Run:
                     for key, path in (("timeseries", recorder.path), ("profiles", recorder.profile_path)):
                         with open(path, newline="") as fh:      # the csv module's own line ends
                             texts[key] = fh.read()
-                    write_checkpoint(self.folder.path, driver_state, texts, sim.state_dict(), fluid_state,
+                    write_checkpoint(self.folder.path, driver_state, texts, dem_state, fluid_state,
                                      loop.snapshots)
 
         if not status.startswith("unstable"):
@@ -599,7 +602,8 @@ def run(scene: Scene | None, out: str | Path | None = None, *, progress: bool = 
     ckpt = None
     if resume is not None:
         folder = RunFolder(resume, rank)
-        ckpt = read_checkpoint(resume)
+        # each rank reads its own part (and rank 0 the distributed DEM's grains)
+        ckpt = read_checkpoint(resume, rank=rank)
         try:
             scene = load_scene(folder.path / "scene.toml")
         except SceneError as err:
@@ -624,10 +628,6 @@ def run(scene: Scene | None, out: str | Path | None = None, *, progress: bool = 
             raise ValueError(f"checkpoint_every = {checkpoint_every!r} is out of range: allowed (0, inf) "
                              "(in sqrt(H_i/g))")
         checkpoint_every = float(checkpoint_every)
-    if checkpoint_every is not None and scene.dem.distributed:
-        raise ValueError(f"checkpoint_every = {checkpoint_every!r} is out of range for dem.distributed = "
-                         "true: allowed None (checkpoints of the coupled distributed run are not supported "
-                         "yet)")
     if checkpoint_every is not None or resume is not None:
         if not hasattr(Simulation, "state_dict"):
             raise RunError("checkpoints need dem.simulation.Simulation.state_dict, which this DEM lacks")

@@ -226,10 +226,9 @@ class VANSModel:
                                    spanwise_depth=spanwise, space="DG0",
                                    periodic_lengths=None if f.dimension == "2d" else (None, None, si.L_z),
                                    quadrature_degree=1, reuse_tolerance=_reuse_tolerance(f, d),
-                                   phi_max=PHI_DENSE, warn=False, distributed=setup.scene.dem.distributed)
-        # dem.distributed: the coupling steps the distributed DEM itself; the driver reads it through
-        # `preparation.DistributedRunDEM` (synced at each record); no checkpoints yet
-        self.can_checkpoint = not setup.scene.dem.distributed
+                                   phi_max=PHI_DENSE, warn=False, distributed=setup.distributed)
+        # the distributed DEM: the coupling steps it itself; the driver reads it through
+        # `preparation.DistributedRunDEM` (synced at each record)
         self.coupling = VANSDEMCoupling(getattr(setup.sim, "dem", setup.sim), self.solver, self.projector,
                                         drag, rho_f=si.rho_f,
                                         eta=si.eta, n_sub=setup.n_sub,

@@ -11,9 +11,10 @@ rule); φ_i is reported for the parent (measured ≥ 2 d from every boundary) an
 (walls included, so lower). The same preparation serves the dry, VANS and IBM runs.
 
 Rank 0 prepares (or loads) the column and broadcasts it; a failure there is raised on every rank
-(`vansfem.runs.failure.collective`), never left to hang the others in the broadcast. With
-``dem.distributed = true`` each rank then keeps the grains of its slab (`dem.parallel.DistributedSimulation`)
-and the driver reads the DEM through `DistributedRunDEM`.
+(`vansfem.runs.failure.collective`), never left to hang the others in the broadcast. On the distributed
+DEM (`uses_distributed_dem`: ``dem.distributed = true``, or a VANS scene on more than one rank with the key
+omitted) each rank then keeps the grains of its slab (`dem.parallel.DistributedSimulation`) and the driver
+reads the DEM through `DistributedRunDEM`.
 """
 
 from __future__ import annotations
@@ -37,7 +38,19 @@ from vansfem.runs.scene import PREPARATION_MINIMUM, GeometryParameters, Scene
 from vansfem.runs.si import SIValues
 
 __all__ = ["CollapseSetup", "DistributedRunDEM", "cached_column_path", "column_spec", "contact_model",
-           "parent_scene", "prepare", "prepare_column_checked"]
+           "parent_scene", "prepare", "prepare_column_checked", "uses_distributed_dem"]
+
+
+def uses_distributed_dem(scene: Scene, n_ranks: int) -> bool:
+    """Whether a run of ``scene`` on ``n_ranks`` ranks uses the distributed DEM (``dem.distributed``).
+
+    The key as given; omitted: a VANS scene (fluid.model A or B) on more than one rank (the replicated
+    DEM's per-rank grain set is every grain), the replicated DEM otherwise (one rank; the dry and IBM
+    scenes, which the distributed DEM does not run).
+    """
+    if scene.dem.distributed is not None:
+        return bool(scene.dem.distributed)
+    return n_ranks > 1 and scene.fluid.model in ("A", "B")
 
 
 class DistributedRunDEM:
@@ -47,11 +60,15 @@ class DistributedRunDEM:
     records. On the distributed DEM these are a gather and reductions, so :meth:`sync` (collective; the
     fluid model's ``record`` calls it on every rank) takes them: rank 0 then holds every grain (for the
     time series and the output files, not for the time loop), the other ranks their own. Everything else
-    is the distributed DEM's (time, n_steps, dt, remove_wall, …). Checkpoints are refused.
+    is the distributed DEM's (time, n_steps, dt, remove_wall, …). Its :meth:`state_dict` is collective
+    (``collective_state``): the driver calls it on every rank; rank 0 gets the whole DEM by global id.
 
     Attributes:
         dem: the distributed DEM.
     """
+
+    collective_state = True
+    """`state_dict` must be called on every rank (the driver's checkpoint)."""
 
     def __init__(self, dem: Any) -> None:
         self.dem = dem
@@ -95,13 +112,18 @@ class DistributedRunDEM:
         """Elastic energy of all ranks at the last :meth:`sync` [J]."""
         return self._e_el
 
-    def state_dict(self) -> dict:
-        """Refused: no checkpoints of the coupled distributed run yet."""
-        from vansfem.coupling.step import DISTRIBUTED_CHECKPOINT
+    def state_dict(self) -> dict[str, Any] | None:
+        """`DistributedSimulation.state_dict` on rank 0, by global id (collective; None elsewhere)."""
+        return self.dem.state_dict()
 
-        raise RuntimeError(DISTRIBUTED_CHECKPOINT)
+    def load_state_dict(self, d: dict[str, Any]) -> None:
+        """Continue the saved run in the distributed DEM (collective; ``d`` is read on rank 0 only).
 
-    load_state_dict = state_dict
+        On as many ranks as wrote it, the DEM's layout is restored and the run continues bit for bit
+        (`DistributedSimulation.from_state_dict`); the other ranks' ``d`` may lack the grain arrays.
+        """
+        self.dem.load_state_dict(d if self.dem.rank == 0 else None)
+        self._state = None
 
 
 def contact_model(scene: Scene, si: SIValues) -> ContactModel:
@@ -145,6 +167,7 @@ class CollapseSetup:
         n_sub: DEM steps per fluid step (1 for a dry scene).
         cut: whether the column was cut from ``column``.
         n_particles: grains in the run.
+        distributed: whether ``sim`` is the distributed DEM (`uses_distributed_dem`).
         phi_whole_column: solid fraction of the whole run column (walls included) [-].
         parent_length: L_i/d of the prepared column.
     """
@@ -160,6 +183,7 @@ class CollapseSetup:
     n_particles: int = 0
     phi_whole_column: float = float("nan")
     parent_length: float = float("nan")
+    distributed: bool = False
 
 
 def column_spec(scene: Scene) -> tuple[ColumnSpec, ContactModel]:
@@ -260,7 +284,8 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
         # the DEM step t_c/dt_safety, shortened so that N_sub steps fill one fluid step exactly
         n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
         sim.dt = si.dt_fluid / n_sub
-    if scene.dem.distributed:
+    distributed = uses_distributed_dem(scene, 1 if comm is None else comm.size)
+    if distributed:
         # every rank holds the broadcast column; each keeps the grains of its slab (balanced by count)
         from mpi4py import MPI
 
@@ -277,4 +302,5 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
     else:
         log(f"column: N = {column.n_particles}, phi_i = {column.phi:.4f}, Z = {column.coordination:.2f}")
     return CollapseSetup(scene, si, contact, column, sim, geometry, n_sub, cut=cut, n_particles=int(state.n),
-                         phi_whole_column=phi_whole, parent_length=float(g.column_length))
+                         phi_whole_column=phi_whole, parent_length=float(g.column_length),
+                         distributed=distributed)

@@ -442,13 +442,15 @@ class DEMParameters:
     """How the DEM runs on MPI ranks.
 
     Attributes:
-        distributed: false (default): every rank holds and integrates every grain (the replicated DEM);
-            true: each rank integrates the grains of its slab along x (`dem.parallel.DistributedSimulation`),
-            and the VANS coupling routes them to the mesh ranks their kernels reach (docs/coupling.md, "On
-            the distributed DEM"). VANS scenes only (fluid.model A or B); no checkpoints yet.
+        distributed: true: each rank integrates the grains of its slab along x
+            (`dem.parallel.DistributedSimulation`), and the VANS coupling routes them to the mesh ranks
+            their kernels reach (docs/coupling.md, "On the distributed DEM"); VANS scenes only (fluid.model
+            A or B). false: every rank holds and integrates every grain (the replicated DEM). Omitted (the
+            default): true for a VANS scene run on more than one rank, false otherwise (one rank, dry and
+            IBM scenes; `vansfem.runs.preparation.uses_distributed_dem`).
     """
 
-    distributed: bool = False
+    distributed: bool | None = None
 
     def validate(self) -> None:
         """Raise `SceneError` for out-of-range DEM parameters (checked on construction too)."""
