@@ -173,6 +173,8 @@ def measure_demo(quick: bool, ranks: list[int], tmp: Path, end_time: float | Non
             args += ["--end-time", str(end_time)]
         if dist:
             args += ["--distributed-dem"]
+        elif p > 1:
+            args += ["--replicated-dem"]       # the default on more than one rank is the distributed DEM
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         _spawn(p, args, timeout=7200)
         after = resource.getrusage(resource.RUSAGE_CHILDREN)

@@ -8,7 +8,7 @@
 # spreading time T95·√(g/H_i), the curves of figure 7(b–c) and the pressure snapshots of figure 8.
 #
 # Usage: `python demos/immersed_collapse.py [--out DIR] [--quick] [--xi 1] [--viscosity-order 1] [--cfl C]
-# [--dimension 3d] [--distributed-dem]`;
+# [--dimension 3d] [--distributed-dem | --replicated-dem]`;
 # `mpiexec -n 2 python demos/immersed_collapse.py` runs it on two ranks; `make demo` runs the default.
 #
 # The choices the seed leaves open (docs/coupling.md gives the reasons and the sensitivity runs):
@@ -53,7 +53,10 @@ parser.add_argument("--dimension", choices=("2d", "3d"), default="2d",
                     help="2d: spanwise-averaged VANS (the seed's); 3d: VANS periodic in z, as the grains")
 parser.add_argument("--cell-depth", type=float, default=10.0, help="Δz_V/d in 3D (the seed's 10)")
 parser.add_argument("--distributed-dem", action="store_true",
-                    help="dem.distributed = true: each MPI rank integrates the grains of its slab")
+                    help="dem.distributed = true: each MPI rank integrates the grains of its slab "
+                         "(the default on more than one rank)")
+parser.add_argument("--replicated-dem", action="store_true",
+                    help="dem.distributed = false: every MPI rank integrates every grain")
 parser.add_argument("--cfl", type=float, default=None,
                     help="adaptive fluid step with this CFL target (time.cfl; default: the fixed step)")
 args = parser.parse_args()
@@ -79,7 +82,7 @@ scene = Scene(
     time=TimeParameters(end_time=1.5 if args.quick else args.end_time, fluid_step=fluid_step,
                         rest_energy=1e-5, cfl=args.cfl),
     output=OutputParameters(folder=args.out, frames=10 if args.quick else 60),
-    dem=DEMParameters(distributed=args.distributed_dem),
+    dem=DEMParameters(distributed=True if args.distributed_dem else False if args.replicated_dem else None),
 )
 
 # ## Run
