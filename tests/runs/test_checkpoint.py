@@ -94,10 +94,15 @@ def _cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.CompletedProcess(["vansfem", "run", *args], code, out.getvalue(), err.getvalue())
 
 
-def _stop_with_signal(scene: Path, out: Path, sig: int, rows: int) -> tuple[subprocess.Popen, str]:
-    """Start ``vansfem run scene --out out``, send ``sig`` once its time series has ``rows`` lines."""
-    proc = subprocess.Popen(_cmd(str(scene), "--out", str(out)), cwd=ROOT, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True, env=dict(os.environ, PYTHONPATH=str(ROOT)))
+def _stop_with_signal(scene: Path, out: Path, sig: int, rows: int,
+                      mpi: int = 0) -> tuple[subprocess.Popen, str]:
+    """Start ``vansfem run scene --out out`` (under ``mpiexec -n mpi``), send ``sig`` once its time series
+    has ``rows`` lines (to mpiexec, which passes it on to the ranks)."""
+    cmd = _cmd(str(scene), "--out", str(out))
+    if mpi:
+        cmd = [str(Path(sys.executable).parent / "mpiexec"), "-n", str(mpi), *cmd]
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            env=dict(os.environ, PYTHONPATH=str(ROOT), OMP_NUM_THREADS="1"))
     csv = out / "timeseries.csv"
     deadline = time.time() + 300
     while time.time() < deadline and proc.poll() is None:
@@ -361,6 +366,68 @@ def test_sigterm_on_a_vans_run_writes_a_checkpoint_and_the_run_resumes(tmp_path)
     full = tmp_path / "full"
     assert _run(str(scene), "--out", str(full)).returncode == 0
     _same_run(full, stopped)
+
+
+def _close(x, y, rtol: float = 1e-12) -> bool:
+    """x and y equal, their numbers to ``rtol`` relative, at any depth."""
+    if isinstance(x, dict) and isinstance(y, dict):
+        return x.keys() == y.keys() and all(_close(x[k], y[k], rtol) for k in x)
+    if isinstance(x, list) and isinstance(y, list):
+        return len(x) == len(y) and all(_close(a, b, rtol) for a, b in zip(x, y, strict=True))
+    if isinstance(x, float) and isinstance(y, float):
+        return abs(x - y) <= rtol * max(abs(x), abs(y)) + 1e-30
+    return x == y
+
+
+def _no_wall(x):
+    """x without the wall times at any depth (the distributed DEM's per-rank ``timings_s``)."""
+    if isinstance(x, dict):
+        return {k: _no_wall(v) for k, v in x.items() if k not in WALL}
+    if isinstance(x, list):
+        return [_no_wall(v) for v in x]
+    return x
+
+
+@needs_restart
+@pytest.mark.mpi
+@pytest.mark.slow
+@pytest.mark.fluid
+def test_sigterm_on_a_two_rank_vans_run_on_the_distributed_dem_writes_a_checkpoint_and_resumes(tmp_path):
+    """SIGTERM to ``mpiexec -n 2 vansfem run`` of a VANS scene (the distributed DEM, the 2-rank default).
+
+    Bar: the resumed run's grains within 1e-12 d of the uninterrupted run's (the issue's bar) and every
+    summary number but the wall times to 1e-12 relative (round-off residuals to 1e-12 absolute): MUMPS on
+    two ranks is not bit-reproducible, so two uninterrupted runs differ too. Measured (printed with -s):
+    the resumed run 1.4e-15 d from the uninterrupted one, a second uninterrupted run 1.4e-14 d.
+    """
+    scene = tmp_path / "vans.toml"
+    scene.write_text(fluid_scene("vans", end_time=0.5).to_toml())
+    stopped = tmp_path / "stopped"
+    proc, err = _stop_with_signal(scene, stopped, signal.SIGTERM, rows=5, mpi=2)
+    assert proc.returncode == 143, err[-3000:]
+    assert "vansfem: stopped by SIGTERM" in err and f"vansfem run --resume {stopped}" in err
+    assert (stopped / CHECKPOINT_NAME).exists()
+    proc = _run("--resume", str(stopped), mpi=2)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    runs = {}
+    for name in ("full", "again"):
+        assert _run(str(scene), "--out", str(tmp_path / name), mpi=2).returncode == 0
+        runs[name] = tmp_path / name
+    sa, sb = (_no_wall(json.loads((p / "summary.json").read_text())) for p in (runs["full"], stopped))
+    assert sb["n_ranks"] == 2 and "distributed_dem" in sb
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        if k in ROUND_OFF:
+            assert abs(sa[k] - sb[k]) <= 1e-12, k
+        else:
+            assert _close(sa[k], sb[k]), (k, sa[k], sb[k])
+    d = sa["si"]["d"]
+    x = {k: np.load(p / "final_positions.npy") for k, p in (*runs.items(), ("resumed", stopped))}
+    dx_resumed = float(np.abs(x["resumed"] - x["full"]).max() / d)
+    dx_again = float(np.abs(x["again"] - x["full"]).max() / d)
+    print(f"2-rank SIGTERM resume: {dx_resumed:.3g} d from the uninterrupted run; a second "
+          f"uninterrupted run: {dx_again:.3g} d")
+    assert dx_resumed <= 1e-12
 
 
 def test_a_signal_during_the_preparation_stops_the_run_after_it(tmp_path):
