@@ -49,7 +49,7 @@ D, RHO_P, RHO_F, ETA, G = 1e-4, 2500.0, 1000.0, 1e-3, 9.81
 TAU_P = RHO_P * D**2 / (18 * ETA)          # Stokes relaxation time of a grain, 1.4e-3 s
 U = 2.0 * D / TAU_P                         # the throw: about 2 d of travel before the drag stops it
 STEPS = 12
-CHECKPOINT_AT = 6        # after the rebalancing of step 4, before those of steps 8 and 12
+CHECKPOINT_AT = 9        # after the rebalancing of step 8, before that of step 12
 # the balance of the slabs is checked every 4 fluid steps instead of 20 (the cloud drifts into one slab,
 # so the rebalancing, with the carried arrays, happens within the 12 steps)
 coupling_step.REBALANCE_EVERY = 4

@@ -17,9 +17,9 @@ after 12 steps; on two ranks the arrays no longer match the owned grains in size
 (fluid loss = grain gain + pending, module docstring of vansfem/coupling/step.py) must close to round-off on
 both.
 
-Checkpoint of the distributed run: the state at step 6 of 12 (the DEM's, solver's, projector's and coupling's
+Checkpoint of the distributed run: the state at step 9 of 12 (the DEM's, solver's, projector's and coupling's
 ``state_dict`` through an in-memory .npz), restored into a new DEM, mesh, solver, projector and coupling and
-run to step 12, against the uninterrupted run. The DEM's layout must come back as saved (then the DEM and the
+run to step 12 (with a rebalancing), against the uninterrupted run. The DEM's layout must come back as saved (then the DEM and the
 coupling's per-grain arrays are restored bit for bit); the resumed run must agree to the same bar as the
 distributed run with the replicated one (10 δ_order plus the floors): MUMPS on two ranks is not
 bit-reproducible (docs/reliability.md, "Checkpoints"), so the fluid of the resumed run may differ in the last
@@ -89,7 +89,7 @@ def test_mpi_distributed_coupled_checkpoint_resumes_as_the_uninterrupted_run(res
     for key in ("dloss", "dgain"):
         assert back[key] <= 10 * order[key] + 1e-14, (key, r)
     if exchange == "semi-implicit":
-        # the bar discriminates: without the lagged ũ_i the resumed run is far off (measured 0.14 d)
+        # the bar discriminates: without the lagged ũ_i the resumed run is far off (measured 0.12 d)
         assert r["resumed_without_u_tilde"]["dx_d"] > 1e3 * (10 * order["dx_d"] + FLOOR_X), r
 
 

@@ -397,8 +397,9 @@ def test_sigterm_on_a_two_rank_vans_run_on_the_distributed_dem_writes_a_checkpoi
 
     Bar: the resumed run's grains within 1e-12 d of the uninterrupted run's (the issue's bar) and every
     summary number but the wall times to 1e-12 relative (round-off residuals to 1e-12 absolute): MUMPS on
-    two ranks is not bit-reproducible, so two uninterrupted runs differ too. Measured (printed with -s):
-    the resumed run 1.4e-15 d from the uninterrupted one, a second uninterrupted run 1.4e-14 d.
+    two ranks is not bit-reproducible, so two uninterrupted runs differ too. Measured (printed with -s),
+    two sessions: the resumed run 1.4e-15 and 5.4e-16 d from the uninterrupted one, a second uninterrupted
+    run 1.4e-14 and 5.4e-16 d.
     """
     scene = tmp_path / "vans.toml"
     scene.write_text(fluid_scene("vans", end_time=0.5).to_toml())
