@@ -19,6 +19,7 @@ reads the DEM through `DistributedRunDEM`.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import math
 from dataclasses import dataclass
@@ -236,13 +237,20 @@ def _ibm_relax_gravity(scene: Scene, si: SIValues) -> float:
     return si.g * (1.0 - ratio * si.rho_f / si.rho_p)
 
 
+def _no_grains() -> ParticleState:
+    """An empty state: the grains of a rank that does not hold the column (the distributed DEM)."""
+    z3 = np.zeros((0, 3))
+    return ParticleState(z3, z3.copy(), z3.copy(), np.zeros(0), np.zeros(0))
+
+
 def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
             relax_time: float = 1.0) -> CollapseSetup:
     """The column (cut from `parent_scene` when needed), the DEM with the gate closed, its sub-step.
 
     Args:
         scene: the scene.
-        comm: MPI communicator (rank 0 prepares, then broadcasts) or None.
+        comm: MPI communicator (rank 0 prepares, then broadcasts the column, or on the distributed DEM
+            only its figures: there the other ranks get their grains from the DEM) or None.
         log: print-like.
         cache: the column cache of `dem.packing.prepare_column`.
         relax_time: t√(g/H_i) of relaxation of a cut column, gate closed, under the buoyant weight.
@@ -252,12 +260,20 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
     g = parent_scene(scene).geometry
     g_buoyant = spec.gravity
     rank = 0 if comm is None else comm.rank
+    size = 1 if comm is None else comm.size
+    distributed = uses_distributed_dem(scene, size)
+    # the distributed DEM on several ranks: rank 0 alone holds the column, cuts and relaxes it; the other
+    # ranks get its figures, and their grains from the DistributedSimulation (no rank but 0 holds them all)
+    alone = distributed and size > 1
     column = None
     with collective(comm, "column preparation"):
         if rank == 0:
             inject_fault("column", rank)
             column = prepare_column_checked(spec, contact, cache, log)
-    if comm is not None and comm.size > 1:
+    if size > 1 and alone:
+        light = comm.bcast(None if rank else dataclasses.replace(column, state=_no_grains()), root=0)
+        column = column if rank == 0 else light
+    elif size > 1:
         column = comm.bcast(column, root=0)
     L_i, H_i = si.L_i, si.H_i
     gate = PlaneWall(name="gate", point=np.array([L_i, 0.0, 0.0]), normal=np.array([-1.0, 0.0, 0.0]))
@@ -266,41 +282,54 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
         return Domain.box([0.0, 0.0, 0.0], [si.L_x, si.L_y, si.L_z], periodic=(False, False, True),
                           extra_walls=(dataclasses.replace(gate),))
 
-    x, r, rho = column.state.x, column.state.radius, column.state.density
     cut = scene.geometry.needs_cut
-    keep = (x[:, 0] + r <= L_i) & (x[:, 1] + r <= H_i) if cut else np.ones(r.shape, bool)
-    state = ParticleState.from_arrays(x[keep], r[keep], np.broadcast_to(rho, r.shape)[keep])
-    if cut:
-        # the cut unloads the contacts near the new faces: let the column find its rest under the
-        # buoyant weight (the run's DEM carries the full weight, the fluid the buoyancy)
-        g_relax = _ibm_relax_gravity(scene, si) if scene.fluid.model == "ibm" else g_buoyant
-        relax = Simulation(state, contact, domain(), gravity=(0.0, -g_relax, 0.0),
-                           dt_safety=scene.contact.dt_safety)
-        relax.step(max(1, math.ceil(relax_time * si.time_unit / relax.dt)))
-        state = ParticleState.from_arrays(relax.state.x, relax.state.radius, relax.state.density)
-    sim = Simulation(state, contact, domain(), gravity=(0.0, -si.g, 0.0), dt_safety=scene.contact.dt_safety)
-    n_sub = 1
-    if scene.fluid.enabled:
-        # the DEM step t_c/dt_safety, shortened so that N_sub steps fill one fluid step exactly
-        n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
-        sim.dt = si.dt_fluid / n_sub
-    distributed = uses_distributed_dem(scene, 1 if comm is None else comm.size)
+    state, sim, n_sub = _no_grains(), None, 1
+    # rank 0 alone: a failure there (a refused contact law, an unstable relaxation) reaches every rank
+    with collective(comm, "preparation") if alone else contextlib.nullcontext():
+        if not alone or rank == 0:
+            x, r, rho = column.state.x, column.state.radius, column.state.density
+            keep = (x[:, 0] + r <= L_i) & (x[:, 1] + r <= H_i) if cut else np.ones(r.shape, bool)
+            state = ParticleState.from_arrays(x[keep], r[keep], np.broadcast_to(rho, r.shape)[keep])
+            if cut:
+                # the cut unloads the contacts near the new faces: let the column find its rest under the
+                # buoyant weight (the run's DEM carries the full weight, the fluid the buoyancy)
+                g_relax = _ibm_relax_gravity(scene, si) if scene.fluid.model == "ibm" else g_buoyant
+                relax = Simulation(state, contact, domain(), gravity=(0.0, -g_relax, 0.0),
+                                   dt_safety=scene.contact.dt_safety)
+                relax.step(max(1, math.ceil(relax_time * si.time_unit / relax.dt)))
+                state = ParticleState.from_arrays(relax.state.x, relax.state.radius, relax.state.density)
+            sim = Simulation(state, contact, domain(), gravity=(0.0, -si.g, 0.0),
+                             dt_safety=scene.contact.dt_safety)
+            if scene.fluid.enabled:
+                # the DEM step t_c/dt_safety, shortened so that N_sub steps fill one fluid step exactly
+                n_sub = max(1, math.ceil(si.dt_fluid / sim.dt - 1e-9))
+                sim.dt = si.dt_fluid / n_sub
+    # the figures of the grains (rank 0's when it alone holds them)
+    figures = (sim.dt if sim is not None else 0.0, n_sub, int(state.n),
+               float(np.sum(4.0 / 3.0 * np.pi * state.radius**3)))
+    if alone:
+        figures = comm.bcast(figures, root=0)
+    dt_p, n_sub, n_grains, volume = figures
     if distributed:
-        # every rank holds the broadcast column; each keeps the grains of its slab (balanced by count)
+        # each rank keeps the grains of its slab (balanced by count), sent by rank 0 when it alone holds
+        # them, else taken from the broadcast column
         from mpi4py import MPI
 
         from dem.parallel import DistributedSimulation
 
+        ids = (np.arange(state.n, dtype=np.int64) if rank == 0 else np.zeros(0, dtype=np.int64)) if alone \
+            else None
         dist = DistributedSimulation(state, contact, domain(), comm=MPI.COMM_WORLD if comm is None else comm,
-                                     gravity=(0.0, -si.g, 0.0), dt=sim.dt, dt_safety=scene.contact.dt_safety)
+                                     global_ids=ids, gravity=(0.0, -si.g, 0.0), dt=dt_p,
+                                     dt_safety=scene.contact.dt_safety)
         sim = DistributedRunDEM(dist)
     geometry = CollapseGeometry(L_i=L_i, H_i=H_i, d=si.d, g=si.g, L_x=si.L_x, L_z=si.L_z)
-    phi_whole = float(np.sum(4.0 / 3.0 * np.pi * state.radius**3)) / (L_i * H_i * si.L_z)
+    phi_whole = volume / (L_i * H_i * si.L_z)
     if cut:
-        log(f"column: N = {state.n} (cut from the prepared L_i/d = {g.column_length:g}, N = "
+        log(f"column: N = {n_grains} (cut from the prepared L_i/d = {g.column_length:g}, N = "
             f"{column.n_particles}, phi_i = {column.phi:.4f}), whole-column phi = {phi_whole:.4f}")
     else:
         log(f"column: N = {column.n_particles}, phi_i = {column.phi:.4f}, Z = {column.coordination:.2f}")
-    return CollapseSetup(scene, si, contact, column, sim, geometry, n_sub, cut=cut, n_particles=int(state.n),
+    return CollapseSetup(scene, si, contact, column, sim, geometry, n_sub, cut=cut, n_particles=n_grains,
                          phi_whole_column=phi_whole, parent_length=float(g.column_length),
                          distributed=distributed)
