@@ -13,8 +13,9 @@ rule); φ_i is reported for the parent (measured ≥ 2 d from every boundary) an
 Rank 0 prepares (or loads) the column and broadcasts it; a failure there is raised on every rank
 (`vansfem.runs.failure.collective`), never left to hang the others in the broadcast. On the distributed
 DEM (`uses_distributed_dem`: ``dem.distributed = true``, or a VANS scene on more than one rank with the key
-omitted) each rank then keeps the grains of its slab (`dem.parallel.DistributedSimulation`) and the driver
-reads the DEM through `DistributedRunDEM`.
+omitted) rank 0 alone holds the column (it cuts and relaxes it) and broadcasts only its figures; each rank
+receives the grains of its slab from the `dem.parallel.DistributedSimulation`'s construction, and the
+driver reads the DEM through `DistributedRunDEM`.
 """
 
 from __future__ import annotations
