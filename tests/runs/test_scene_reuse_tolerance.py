@@ -75,7 +75,7 @@ def test_reuse_tolerance_reaches_the_projector_of_the_vans_model(monkeypatch):
     for value, expected in ((0.2, 0.2), (0.0, 0.0), ("off", None)):
         scene = _apply(quick_scene(0.05), {"fluid.reuse_tolerance": value})
         # what VANSModel reads of a CollapseSetup before it builds the projector (no column prepared)
-        setup = types.SimpleNamespace(scene=scene, si=scene.si(), sim=None, n_sub=1)
+        setup = types.SimpleNamespace(scene=scene, si=scene.si(), sim=None, n_sub=1, distributed=False)
         with pytest.raises(_Reached):
             VANSModel(setup, None, None)
         got = seen["reuse_tolerance"]
