@@ -19,11 +19,11 @@ both.
 
 Checkpoint of the distributed run: the state at step 9 of 12 (the DEM's, solver's, projector's and coupling's
 ``state_dict`` through an in-memory .npz), restored into a new DEM, mesh, solver, projector and coupling and
-run to step 12 (with a rebalancing), against the uninterrupted run. The DEM's layout must come back as saved (then the DEM and the
-coupling's per-grain arrays are restored bit for bit); the resumed run must agree to the same bar as the
-distributed run with the replicated one (10 δ_order plus the floors): MUMPS on two ranks is not
-bit-reproducible (docs/reliability.md, "Checkpoints"), so the fluid of the resumed run may differ in the last
-bits. The control, resumed with ũ_i dropped, must be far off.
+run to step 12 (with a rebalancing), against the uninterrupted run. The DEM's layout must come back as saved
+(then the DEM and the coupling's per-grain arrays are restored bit for bit); the resumed run must agree to
+the same bar as the distributed run with the replicated one (10 δ_order plus the floors): a 2-rank coupled
+run is not bit-reproducible itself (MUMPS; docs/reliability.md, "Checkpoints"), so the fluid of the resumed
+run may differ in the last bits. The control, resumed with ũ_i dropped, must be far off.
 """
 
 import json
