@@ -43,8 +43,8 @@ def vortex(x):
                       -np.sin(2 * np.pi * x[0]) * np.sin(np.pi * x[1]) ** 2])
 
 
-def make_solver(convection, time_scheme, element=("Lagrange", 1)):
-    tm = box_mesh(MPI.COMM_WORLD, [N_CELLS, N_CELLS])
+def make_solver(convection, time_scheme, element=("Lagrange", 1), n=N_CELLS):
+    tm = box_mesh(MPI.COMM_WORLD, [n, n])
     return VANSSolver(tm, [NoSlip(k) for k in ("left", "right", "bottom", "top")], rho=RHO, eta=ETA,
                       convection=convection, time_scheme=time_scheme, particle_element=element)
 
@@ -92,29 +92,47 @@ def _dt_for_cfl(s):
     return dt
 
 
-@pytest.mark.parametrize("convection", ["extrapolated", "extrapolated-conservative"])
-def test_energy_balance_bdf1_eps_varying_in_time(convection):
-    s = make_solver(convection, "bdf1")
+def bdf1_balance(convection, n=N_CELLS, steps=8):
+    """BDF1 with ε(x, t) smooth at CFL ≥ 10: per step the CFL, the terms of the balance relative to Eⁿ.
+
+    Returns:
+        Lists over the steps: "cfl" (of uⁿ over Δt), "work" (|W^{n+1}|/Eⁿ), "defect" ((E^{n+1} − Eⁿ +
+        N^{n+1} + Δt (D^{n+1} + W^{n+1}))/Eⁿ) and "excess" ((E^{n+1} − Eⁿ + Δt W^{n+1})/Eⁿ, ≤ 0 for the
+        inequality); on every rank (tests/vans/mpi_cases.py runs it on 2).
+    """
+    s = make_solver(convection, "bdf1", n=n)
     dt = _dt_for_cfl(s)
     s.initialise(u=vortex, eps=eps_smooth(0.0))
     en = Energies(s)
-    defects, cfls = [], []
-    for k in range(8):
-        cfls.append(cfl_number(s.u_n, dt))
+    out = {"cfl": [], "work": [], "defect": [], "excess": []}
+    for k in range(steps):
+        out["cfl"].append(cfl_number(s.u_n, dt))
         s.set_particle_fields(eps=eps_smooth((k + 1) * dt), beta=0.0, vp=0.0)
         s.step(dt)
         e = en(dt)
-        assert abs(e["W"]) > 1e-4 * e["E0"]          # ε does change: the pressure works on the fluid
-        defects.append((e["E1"] - e["E0"] + e["N"] + dt * (e["D"] + e["W"])) / e["E0"])
-        if convection == "extrapolated":
-            # the identity to round-off, hence the inequality E^{n+1} ≤ Eⁿ − Δt W^{n+1}
-            assert abs(defects[-1]) < 1e-10, (k, e, defects)
-            assert e["E1"] <= e["E0"] - dt * e["W"]
-    assert max(cfls[1:]) >= CFL_MIN * 0.5, cfls     # the flow keeps CFL of order 10 over the run
-    if convection == "extrapolated-conservative":
-        # the conservative form leaves ½∫ρ(D_tε + ∇·(εu*))|u|², which does not vanish: the test sees it
-        assert max(abs(d) for d in defects) > 1e-4, defects
+        out["work"].append(abs(e["W"]) / e["E0"])
+        out["defect"].append((e["E1"] - e["E0"] + e["N"] + dt * (e["D"] + e["W"])) / e["E0"])
+        out["excess"].append((e["E1"] - e["E0"] + dt * e["W"]) / e["E0"])
     s.destroy()
+    return out
+
+
+def check_bdf1_balance(r, convection):
+    """The assertions on `bdf1_balance` (1 rank here, 2 ranks in tests/vans/test_mpi.py)."""
+    assert min(r["work"]) > 1e-4, r              # ε does change: the pressure works on the fluid
+    assert max(r["cfl"][1:]) >= CFL_MIN * 0.5, r  # the flow keeps CFL of order 10 over the run
+    if convection == "extrapolated":
+        # the identity to round-off, hence the inequality E^{n+1} ≤ Eⁿ − Δt W^{n+1}
+        assert max(abs(d) for d in r["defect"]) < 1e-10, r
+        assert max(r["excess"]) <= 0.0, r
+    else:
+        # the conservative form leaves ½∫ρ(D_tε + ∇·(εu*))|u|², which does not vanish: the test sees it
+        assert max(abs(d) for d in r["defect"]) > 1e-4, r
+
+
+@pytest.mark.parametrize("convection", ["extrapolated", "extrapolated-conservative"])
+def test_energy_balance_bdf1_eps_varying_in_time(convection):
+    check_bdf1_balance(bdf1_balance(convection), convection)
 
 
 def _work_free_increment(s, proj, amplitude):
@@ -155,29 +173,50 @@ def _p1_projector(s):
     return M, MMt, ksp, r, y, my
 
 
-@pytest.mark.parametrize("convection", ["extrapolated", "extrapolated-conservative"])
-def test_energy_nonincreasing_bdf1_dg0_eps_varying(convection):
-    # The coupling's case: a DG0 ε. Its P1-orthogonal part changes in time, so the grains do no work
-    # (W = 0) and the kinetic energy itself may not grow.
-    s = make_solver(convection, "bdf1", element=("DG", 0))
+def dg0_work_free(convection, n=N_CELLS, steps=6):
+    """BDF1 with a DG0 ε changing by work-free increments at CFL ≥ 10 (W = 0, `_work_free_increment`).
+
+    Returns:
+        Lists over the steps: "work" (Δt |W^{n+1}|/Eⁿ), "growth" ((E^{n+1} − Eⁿ)/Eⁿ) and "defect"
+        ((E^{n+1} − Eⁿ + N^{n+1} + Δt D^{n+1})/Eⁿ), and "cfl" (of uⁿ over Δt); on every rank.
+    """
+    s = make_solver(convection, "bdf1", element=("DG", 0), n=n)
     dt = _dt_for_cfl(s)
     s.initialise(u=vortex, eps=0.7)
     proj = _p1_projector(s)
     en = Energies(s)
-    grew = []
-    for _ in range(6):
+    out = {"cfl": [], "work": [], "growth": [], "defect": []}
+    for _ in range(steps):
+        out["cfl"].append(cfl_number(s.u_n, dt))
         delta = _work_free_increment(s, proj, 0.04)
         s.set_particle_fields(eps=s.eps_n.x.array + delta.x.array, beta=0.0, vp=0.0)
         s.step(dt)
         e = en(dt)
-        assert abs(e["W"]) < 1e-10 * e["E0"] / dt, e               # work-free by construction
-        grew.append(e["E1"] - e["E0"])
-        if convection == "extrapolated":
-            assert e["E1"] <= e["E0"] * (1 + 1e-12), e
-            assert abs(e["E1"] - e["E0"] + e["N"] + dt * e["D"]) < 1e-10 * e["E0"]
-    if convection == "extrapolated-conservative":
-        assert max(grew) > 0, grew        # the conservative form creates energy here
+        out["work"].append(dt * abs(e["W"]) / e["E0"])
+        out["growth"].append((e["E1"] - e["E0"]) / e["E0"])
+        out["defect"].append((e["E1"] - e["E0"] + e["N"] + dt * e["D"]) / e["E0"])
+    for obj in proj:
+        obj.destroy()
     s.destroy()
+    return out
+
+
+def check_dg0_work_free(r, convection):
+    """The assertions on `dg0_work_free` (1 rank here, 2 ranks in tests/vans/test_mpi.py)."""
+    assert max(r["work"]) < 1e-10, r                 # work-free by construction
+    assert max(r["cfl"][1:]) >= CFL_MIN * 0.5, r
+    if convection == "extrapolated":
+        assert max(r["growth"]) <= 1e-12, r          # the kinetic energy does not grow
+        assert max(abs(d) for d in r["defect"]) < 1e-10, r
+    else:
+        assert max(r["growth"]) > 0, r               # the conservative form creates energy here
+
+
+@pytest.mark.parametrize("convection", ["extrapolated", "extrapolated-conservative"])
+def test_energy_nonincreasing_bdf1_dg0_eps_varying(convection):
+    # The coupling's case: a DG0 ε. Its P1-orthogonal part changes in time, so the grains do no work
+    # (W = 0) and the kinetic energy itself may not grow.
+    check_dg0_work_free(dg0_work_free(convection), convection)
 
 
 def test_energy_g_norm_bdf2():
