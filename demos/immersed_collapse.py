@@ -8,7 +8,7 @@
 # spreading time T95·√(g/H_i), the curves of figure 7(b–c) and the pressure snapshots of figure 8.
 #
 # Usage: `python demos/immersed_collapse.py [--out DIR] [--quick] [--xi 1] [--viscosity-order 1] [--cfl C]
-# [--dimension 3d] [--distributed-dem]`;
+# [--exchange implicit] [--dimension 3d] [--distributed-dem]`;
 # `mpiexec -n 2 python demos/immersed_collapse.py` runs it on two ranks; `make demo` runs the default.
 #
 # The choices the seed leaves open (docs/coupling.md gives the reasons and the sensitivity runs):
@@ -56,6 +56,8 @@ parser.add_argument("--distributed-dem", action="store_true",
                     help="dem.distributed = true: each MPI rank integrates the grains of its slab")
 parser.add_argument("--cfl", type=float, default=None,
                     help="adaptive fluid step with this CFL target (time.cfl; default: the fixed step)")
+parser.add_argument("--exchange", choices=("semi-implicit", "implicit"), default="semi-implicit",
+                    help="fluid.exchange: the drag exchange (implicit: no 0.25 τ_p bound on Δt_f)")
 args = parser.parse_args()
 
 length, depth = (12.0, 3.0) if args.quick else (16.0, 40.0)
@@ -75,7 +77,7 @@ scene = Scene(
     fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6, drag_exponent=args.xi,
                           viscosity_order=args.viscosity_order, dimension=args.dimension, cell_size=1.0,
                           cell_depth=args.cell_depth,
-                          kernel="gaussian", kernel_width=1.0),
+                          kernel="gaussian", kernel_width=1.0, exchange=args.exchange),
     time=TimeParameters(end_time=1.5 if args.quick else args.end_time, fluid_step=fluid_step,
                         rest_energy=1e-5, cfl=args.cfl),
     output=OutputParameters(folder=args.out, frames=10 if args.quick else 60),

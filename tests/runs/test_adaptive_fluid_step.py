@@ -81,3 +81,23 @@ def test_adaptive_step_history_respects_the_caps(tmp_path):
     assert summary["exchange_residual"] < 1e-10
     assert summary["max_mass_residual"] < 1e-12
     assert (tmp_path / "status").read_text().strip() == "finished"
+
+
+@pytest.mark.fluid
+def test_implicit_exchange_lets_the_adaptive_step_pass_the_coupling_bound(tmp_path):
+    # fluid.exchange = "implicit" has no bound 0.25 τ_p (coupling_step_bound() = inf): the CFL target and
+    # the record times set Δt_f, which grows past the semi-implicit exchange's bound (measured: 0.025
+    # against 0.0061 √(H_i/g)); the run's end time is the controller's Δt_max and never limits a step
+    scene = Scene(name="adaptive-implicit", geometry=_scene().geometry,
+                  fluid=FluidParameters(model="A", stokes=0.5, density_ratio=1.6, drag_exponent=3.0,
+                                        exchange="implicit"),
+                  time=TimeParameters(end_time=0.2, fluid_step=0.005, cfl=CFL),
+                  output=OutputParameters(frames=1))
+    assert scene.coupling_step_bound() == math.inf
+    semi_bound = _scene().coupling_step_bound()
+    summary = run_collapse(scene, tmp_path, progress=False, log=lambda *a, **k: None)
+    hist = summary["fluid_step_history"]
+    assert hist["dt_max"] > 2 * semi_bound, hist
+    assert hist["cfl_max"] <= CFL * (1 + 1e-9) and hist["limited_by"]["end_time"] == 0, hist
+    assert hist["limited_by"]["cfl"] > 0 and hist["limited_by"]["output"] > 0, hist
+    assert summary["exchange_residual"] < 1e-10 and summary["max_mass_residual"] < 1e-12

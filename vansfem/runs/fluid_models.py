@@ -209,15 +209,14 @@ class VANSModel:
         # (MUMPS's AMF ordering factorises the 2D boxes with a third fewer flops, but its round-off moved
         # the demo's T95 outside the regression tolerance: not used, docs/vans.md)
         options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
-        # a fresh LU factorisation every step: keeping the factors (reuse_preconditioner, measured 21 %
-        # cheaper, docs/vans.md) ended a run stopped by a signal and resumed equal to the uninterrupted one
-        # only to the GMRES tolerance (runout 2.5e-12 relative). The solver now checkpoints the lagged
-        # matrix (bit for bit on one rank, tests/vans/test_reuse.py); it stays off here until the slow
-        # signal test of tests/runs/test_checkpoint.py has passed with it
+        # the LU factors are kept while GMRES on them converges in <= 6 iterations (reuse_preconditioner:
+        # (fluid_assembly + fluid_solve)/dem 0.78 -> 0.62 in the demo, docs/vans.md); the matrix they came
+        # from is checkpointed, so a run stopped by a signal and resumed ends as the uninterrupted one
+        # (tests/runs/test_checkpoint.py, tests/vans/test_reuse.py)
         self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
                                  model=f.model, convection="extrapolated" if f.inertia else "none",
                                  viscosity=viscosity, particle_element=("DG", 0), solver=options,
-                                 reuse_preconditioner=False,
+                                 reuse_preconditioner=True,
                                  periodic=None if f.dimension == "2d" else (False, False, True))
         # centroid rule for the Gaussian weights: DG0 cell averages converge at rate 2 with it and it is
         # 1.7x cheaper than the degree-2 rule (docs/projection.md)
@@ -251,9 +250,13 @@ class VANSModel:
         if setup.scene.time.cfl is not None:
             from vansfem.vans.timestep import CFLController
 
-            self.controller = CFLController(cfl=setup.scene.time.cfl,
-                                            dt_max=setup.scene.coupling_step_bound(),
-                                            dt_initial=si.dt_fluid, cap_name="coupling")
+            bound = setup.scene.coupling_step_bound()
+            # the implicit exchange has no such bound (inf): the run's end time caps Δt_f instead, so the
+            # CFL target and the record times set it
+            finite = math.isfinite(bound)
+            self.controller = CFLController(cfl=setup.scene.time.cfl, dt_max=bound if finite else si.t_end,
+                                            dt_initial=si.dt_fluid,
+                                            cap_name="coupling" if finite else "end_time")
         self.out = out
         self.si = si
         self.mass_residual = 0.0
