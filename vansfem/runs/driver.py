@@ -200,8 +200,9 @@ def _describe(model: FluidModel, setup: CollapseSetup) -> str:
         return f"dry DEM: dt = {sim.dt:.4g} s"
     if model.name == "vans" and _adaptive(model):
         c = model.controller
+        cap = "the coupling's bound" if c.cap_name == "coupling" else "the end time: the implicit exchange"
         return (f"VANS fluid: {model.num_dofs} dofs, adaptive dt_f: CFL {c.cfl:g}, first step "
-                f"{si.dt_fluid:.4g} s, at most {c.dt_max:.4g} s (the coupling's bound), "
+                f"{si.dt_fluid:.4g} s, at most {c.dt_max:.4g} s ({cap}), "
                 f"N_sub = ceil(dt_f/{sim.dt:.4g} s)")
     if model.name == "vans":
         return (f"VANS fluid: {model.num_dofs} dofs, dt_f = {si.dt_fluid:.4g} s, N_sub = {model.n_sub}, "
