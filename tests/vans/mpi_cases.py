@@ -11,16 +11,18 @@ import traceback
 
 import dolfinx_solver  # noqa: F401
 from mpi4py import MPI
-from test_energy import bdf1_balance, dg0_work_free
+from test_energy import dg0_work_free
 from vans_cases import dfg_2d1, dfg_2d2
 
 from vansfem.vans.mms import run_mms
 
-# the reduced sizes of the 2-rank twins (the spawn grows by a few seconds, docs/vans.md)
-ENERGY_CELLS, ENERGY_STEPS = 8, 4
+# The reduced 2-rank twins: one solver each but the BDF2 study's two (a solver's set-up, ≈ 1 s on 2 ranks,
+# costs more than its steps), smaller meshes; the discriminating halves (the conservative form fails)
+# stay with the 1-rank tests.
+ENERGY_CELLS, ENERGY_STEPS = 8, 6                          # the 1-rank test: n = 12, 6 steps
 DFG_QUICK_MESH = {"h_cylinder": 0.03, "h_far": 0.06}       # 3.6 k dofs (the 1-rank quick test: 7.7 k)
 DFG_QUICK_DT, DFG_QUICK_T = 0.02, 0.3
-BDF2_CELLS, BDF2_STEPS = 12, (1 / 10, 1 / 20, 1 / 40)      # the 1-rank test: n = 16
+BDF2_CELLS, BDF2_STEPS = 12, (1 / 20, 1 / 40)              # the 1-rank test: n = 16, Δt = 1/10, 1/20, 1/40
 
 
 def cases() -> dict:
@@ -38,19 +40,14 @@ def two_rank_cases() -> dict:
     """The energy inequality, the DFG 2D-2 quick run and the BDF2 temporal errors, on COMM_WORLD.
 
     Returns:
-        "energy_bdf1" (`test_energy.bdf1_balance`, ε(x, t) smooth) and "energy_dg0"
-        (`test_energy.dg0_work_free`, DG0 ε, W = 0), skew form, CFL ≥ 10; "dfg_quick": max|u| per step
-        and the steps of the skew ("extrapolated") and the conservative form from rest; "bdf2": Δt and
-        the L2 errors of u and p at t = 0.5 of the transient MMS (extrapolated convection).
+        "energy_dg0" (`test_energy.dg0_work_free`: closed box, DG0 ε varying in time by work-free
+        increments, skew form, CFL ≥ 10); "dfg_quick": max|u| per step and the steps of the skew
+        ("extrapolated") form from rest; "bdf2": Δt and the L2 errors of u and p at t = 0.5 of the
+        transient MMS (extrapolated convection).
     """
-    out = {"energy_bdf1": bdf1_balance("extrapolated", n=ENERGY_CELLS, steps=ENERGY_STEPS),
-           "energy_dg0": dg0_work_free("extrapolated", n=ENERGY_CELLS, steps=ENERGY_STEPS)}
-    dfg = {}
-    for conv in ("extrapolated", "extrapolated-conservative"):
-        r = dfg_2d2(DFG_QUICK_DT, DFG_QUICK_T, conv, stop_speed=10 * 1.5, reuse_preconditioner=True,
-                    **DFG_QUICK_MESH)
-        dfg[conv] = {"u_max": [float(v) for v in r["u_max"]], "steps": r["steps"], "dofs": r["dofs"]}
-    out["dfg_quick"] = dfg
+    out = {"energy_dg0": dg0_work_free("extrapolated", n=ENERGY_CELLS, steps=ENERGY_STEPS)}
+    r = dfg_2d2(DFG_QUICK_DT, DFG_QUICK_T, "extrapolated", reuse_preconditioner=True, **DFG_QUICK_MESH)
+    out["dfg_quick"] = {"u_max": [float(v) for v in r["u_max"]], "steps": r["steps"], "dofs": r["dofs"]}
     runs = [run_mms(BDF2_CELLS, dim=2, model="A", convection="extrapolated", transient=True, dt=dt, t_end=0.5)
             for dt in BDF2_STEPS]
     out["bdf2"] = {"dt": list(BDF2_STEPS), "L2_u": [float(r["L2_u"]) for r in runs],

@@ -38,25 +38,23 @@ def test_two_ranks_equal_one(two_ranks):
 
 
 def test_energy_inequality_on_two_ranks(two_ranks):
-    # the bounds of test_energy.py (closed box, CFL ≥ 10, ε varying in time): the BDF1 balance to
-    # round-off with E^{n+1} ≤ Eⁿ − Δt W^{n+1}, and the kinetic energy non-increasing for a work-free ε
-    from test_energy import check_bdf1_balance, check_dg0_work_free
+    # the bounds of test_energy.py's DG0 case (closed box, no forcing, ε varying in time, CFL ≥ 10): the
+    # kinetic energy non-increasing, its balance E^{n+1} − Eⁿ + N + Δt D = 0 to round-off
+    from test_energy import check_dg0_work_free
 
-    check_bdf1_balance(two_ranks["two_rank"]["energy_bdf1"], "extrapolated")
     check_dg0_work_free(two_ranks["two_rank"]["energy_dg0"], "extrapolated")
 
 
 def test_energy_stable_dfg_cylinder_quick_on_two_ranks(two_ranks):
-    # test_dfg.py's quick bounds: from rest at Δt = 0.02 (CFL ≈ 12 at the cylinder) the skew form stays
-    # below 2 U_m over all steps (measured 1 rank: 2.44 = 1.6 U_m), the conservative one exceeds 10 U_m
+    # test_dfg.py's quick bound: from rest at Δt = 0.02 (CFL ≈ 12 at the cylinder) the skew form stays
+    # below 2 U_m over all 15 steps (measured 1 rank: 2.44 = 1.6 U_m; the conservative form on the same
+    # mesh exceeds 10 U_m by step 9, 1 rank)
     r = two_ranks["two_rank"]["dfg_quick"]
-    skew, cons = r["extrapolated"], r["extrapolated-conservative"]
-    assert skew["steps"] == 15 and max(skew["u_max"]) < 2 * U_M, skew
-    assert max(cons["u_max"]) > 10 * U_M, cons
+    assert r["steps"] == 15 and max(r["u_max"]) < 2 * U_M, r
 
 
 def test_bdf2_temporal_order_on_two_ranks(two_ranks):
-    # test_mms.py's bound: fitted temporal order of L2(u) and L2(p) ≥ 1.8 (BDF2: 2), mass to round-off
+    # test_mms.py's bound: temporal order of L2(u) and L2(p) ≥ 1.8 (BDF2: 2), mass to round-off
     r = two_ranks["two_rank"]["bdf2"]
     for key in ("L2_u", "L2_p"):
         rate = np.polyfit(np.log(r["dt"]), np.log(r[key]), 1)[0]
