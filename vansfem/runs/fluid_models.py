@@ -210,7 +210,7 @@ class VANSModel:
         # the demo's T95 outside the regression tolerance: not used, docs/vans.md)
         options = {**petsc_options.named("mumps"), "mat_mumps_icntl_14": 100}
         # the LU factors are kept while GMRES on them converges in <= 6 iterations (reuse_preconditioner:
-        # (fluid_assembly + fluid_solve)/dem 0.78 -> 0.62 in the demo, docs/vans.md); the matrix they came
+        # (fluid_assembly + fluid_solve)/dem 0.69 -> 0.52 in the demo, docs/vans.md); the matrix they came
         # from is checkpointed, so a run stopped by a signal and resumed ends as the uninterrupted one
         # (tests/runs/test_checkpoint.py, tests/vans/test_reuse.py)
         self.solver = VANSSolver(tm, bcs, rho=si.rho_f, eta=si.eta, gravity=gravity,
