@@ -75,21 +75,25 @@ def test_immersed_collapse_quick_two_ranks(tmp_path, run_mpi, serial_quick):
     assert abs(summary["runout"] - serial["runout"]) < 1e-6
 
 
-# The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank) gives runout 0.918
-# and T95·√(g/H_i) = 26.59, at rest after 1,626 fluid steps (docs/measured.md, `make numbers
-# ARGS=--only=demo`). History: 0.925 / 22.8 (README of an older state), 0.9435 / 24.27 (this venv's wheels
-# at 3807f67). On one branch the conservative convection gives 0.928 / 22.7 and the energy-stable
-# skew-symmetric one 0.918 / 26.6 (docs/vans.md): the new form keeps the momentum flux through the jumps
-# of the DG0 ε, a change of the model that moved T95 by more than the numerical sensitivities below, so
-# this test guards
-# the current ones. Tolerances from the measured sensitivities of docs/coupling.md, added (the two
-# numerical choices may shift the front the same way):
-# - runout: halving Δt_f moves the front by at most 0.33 d, the weight reuse by at most 0.45 d, so
-#   |ΔX_f| <= 0.78 d; in runout units (X_f − L_i)/L_i with L_i = 16 d: 0.78/16 = 0.049;
-# - T95: the same two runs moved T95·√(g/H_i) by 1.0 (23.2 → 24.2, Δt_f halved) and 0.4 (23.2 → 22.8,
-#   the reuse): 1.4.
-RUNOUT, RUNOUT_TOL = 0.918, 0.78 / 16.0
-T95, T95_TOL = 26.59, 1.0 + 0.4
+# The seed's mesoscale case as measured: `python demos/immersed_collapse.py` (1 rank, the kept LU factors of
+# VANSModel) gives runout 0.935 and T95·√(g/H_i) = 28.62, at rest after 1,930 fluid steps (docs/coupling.md,
+# "The collapse driver and the reliability of runs"). History: 0.925 / 22.8 (README of an older state),
+# 0.9435 / 24.27 (this venv's wheels at 3807f67), 0.918 / 26.6 with the energy-stable skew-symmetric
+# convection (docs/vans.md).
+# Tolerances from measured sensitivities:
+# - runout and the front X_f at fixed times: halving Δt_f moves the front by at most 0.33 d, the weight reuse
+#   by at most 0.45 d (docs/coupling.md), so |ΔX_f| <= 0.78 d; in runout units (X_f − L_i)/L_i with
+#   L_i = 16 d: 0.78/16 = 0.049;
+# - T95 is ill-conditioned: the front creeps by ≈ 0.1 d per time unit near 95 % of its final advance, so
+#   round-off alone moves it by several time units. Six runs of the same model that differ only in
+#   round-off (fresh or kept LU factors, MUMPS's METIS or AMF ordering, 1 or 2 ranks, summation orders of
+#   later commits) gave 26.59, 26.53, 29.30, 23.73, 28.62, 28.36: mean 27.19, sample standard deviation
+#   2.03, every one within 3.5 of the mean. The bar is 2.5 σ = 5.1 about that mean; the front curve, whose
+#   round-off spread is 0.02–0.32 d at t√(g/H_i) = 5, 10, 20 in three of those runs, is the sharp guard.
+RUNOUT, RUNOUT_TOL = 0.935, 0.78 / 16.0
+T95, T95_TOL = 27.19, 2.5 * 2.03
+# (X_f − L_i)/d at t√(g/H_i) = 5, 10, 20 of the run that gave 0.935 / 28.62
+FRONT_TIMES, FRONT_D, FRONT_TOL_D = (5.0, 10.0, 20.0), (6.23, 10.55, 13.29), 0.78
 
 
 @pytest.mark.slow
@@ -102,3 +106,6 @@ def test_immersed_collapse_reproduces_the_mesoscale_case(tmp_path):
     assert summary["status"] == "at rest"
     assert abs(summary["runout"] - RUNOUT) <= RUNOUT_TOL, summary["runout"]
     assert abs(summary["T95"] - T95) <= T95_TOL, summary["T95"]
+    series = load_timeseries(out / "timeseries.csv")
+    front = (np.interp(FRONT_TIMES, series["t_star"], series["X_f"]) - series["X_f"][0]) / summary["si"]["d"]
+    assert np.all(np.abs(front - FRONT_D) <= FRONT_TOL_D), front
