@@ -56,6 +56,8 @@ parser.add_argument("--distributed-dem", action="store_true",
                     help="dem.distributed = true: each MPI rank integrates the grains of its slab")
 parser.add_argument("--cfl", type=float, default=None,
                     help="adaptive fluid step with this CFL target (time.cfl; default: the fixed step)")
+parser.add_argument("--checkpoint-every", type=float, default=None, metavar="T",
+                    help="write OUT/checkpoint.npz every T √(H_i/g); resume with vansfem run --resume OUT")
 args = parser.parse_args()
 
 length, depth = (12.0, 3.0) if args.quick else (16.0, 40.0)
@@ -88,7 +90,7 @@ scene = Scene(
 # solver, the projector and the coupling, solves the initial hydrostatic state, removes the gate and
 # runs until the front has moved less than d/10 in one time unit and E_k/E_p⁰ < 10⁻⁵ (as the dry demo), or
 # to the end time.
-summary = run_collapse(scene)
+summary = run_collapse(scene, checkpoint_every=args.checkpoint_every)
 
 # ## Checks
 #
