@@ -156,22 +156,32 @@ def compare(series: dict, d: float) -> dict:
 
 
 def plot(series: dict, d: float, path: str, title: str) -> None:
-    """X_f(t)/d and Y_g(t)/d, 2D and 3D."""
+    """X_f(t)/d and Y_g(t)/d, 2D and 3D, over the common span, and their gaps 3D − 2D in d."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4))
+    t_end = min(series["2d"]["t_star"][-1], series["3d"]["t_star"][-1])
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))
     for ax, key, label in zip(axes, ("X_f", "Y_g"), ("front $X_f/d$", "centre of mass $Y_g/d$"),
-                              strict=True):
+                              strict=False):
         for name, style in (("2d", "-"), ("3d", "--")):
             s = series[name]
-            ax.plot(s["t_star"], s[key] / d, style,
+            keep = s["t_star"] <= t_end + 1e-12
+            ax.plot(s["t_star"][keep], s[key][keep] / d, style,
                     label="2D spanwise-averaged" if name == "2d" else "3D periodic in z")
-        ax.set_xlabel(r"$t\sqrt{g/H_i}$")
         ax.set_ylabel(label)
-    axes[0].legend()
+    s2, s3 = series["2d"], series["3d"]
+    keep = s2["t_star"] <= t_end + 1e-12
+    t = s2["t_star"][keep]
+    for key, label in (("X_f", "$X_f$"), ("Y_g", "$Y_g$")):
+        axes[2].plot(t, (np.interp(t, s3["t_star"], s3[key]) - s2[key][keep]) / d, label=label)
+    axes[2].set_ylabel("3D − 2D [d]")
+    axes[2].axhline(0.0, color="0.6", lw=0.5)
+    for ax in axes:
+        ax.set_xlabel(r"$t\sqrt{g/H_i}$")
+        ax.legend(fontsize=8)
     fig.suptitle(title, fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
