@@ -13,7 +13,9 @@ steps on the same 2-rank mesh:
 - ``serial``: the replicated run on one rank (its own mesh on COMM_SELF, rank 0): another mesh partition;
 
 each for ``exchange = "semi-implicit"`` and ``"implicit"``. The distributed run checks the balance of its
-slabs every 4 fluid steps (`vansfem.coupling.step.REBALANCE_EVERY`) and rebalances them.
+slabs every 4 fluid steps (`vansfem.coupling.step.REBALANCE_EVERY`) and rebalances them. Under
+``"3d_periodic"`` the replicated cloud in the 3D VANS periodic in z (`VANSSolver(periodic=...)`, as the
+DEM; tests/coupling/test_vans_3d_periodic.py): on 2 ranks, with shuffled grains, and on 1 rank.
 """
 
 import json
@@ -41,6 +43,7 @@ D, RHO_P, RHO_F, ETA, G = 1e-4, 2500.0, 1000.0, 1e-3, 9.81
 TAU_P = RHO_P * D**2 / (18 * ETA)          # Stokes relaxation time of a grain, 1.4e-3 s
 U = 2.0 * D / TAU_P                         # the throw: about 2 d of travel before the drag stops it
 STEPS = 12
+STEPS_3D = 6        # the 3D periodic case: 2 s CPU per run at 12 steps, halved
 # the balance of the slabs is checked every 4 fluid steps instead of 20 (the cloud drifts into one slab,
 # so the rebalancing, with the carried arrays, happens within the 12 steps)
 coupling_step.REBALANCE_EVERY = 4
@@ -55,7 +58,7 @@ def cloud(nx: int = 12, ny: int = 5, nz: int = 2, phi: float = 0.3):
     return x, (nx * s + 10 * D, ny * s + 8 * D, nz * s)
 
 
-def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None) -> dict:
+def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None, dim: int = 2) -> dict:
     x, (lx, ly, lz) = cloud()
     n = x.shape[0]
     order = np.arange(n) if perm is None else perm
@@ -71,20 +74,28 @@ def run(kind: str, exchange: str, comm: MPI.Comm, perm: np.ndarray | None = None
         sim = Simulation(state, contact, domain, gravity=(0.0, -G, 0.0))
     n_sub = max(1, math.ceil(dt_f / sim.dt))
     sim.dt = dt_f / n_sub
-    tm = box_mesh(comm, (round(lx / D), round(ly / D)), (0.0, 0.0), (lx, ly))
-    solver = VANSSolver(tm, [FreeSlip("left"), FreeSlip("right"), NoSlip("bottom"), NoSlip("top")],
-                        rho=RHO_F, eta=ETA, gravity=(0.0, -G), model="A", convection="none",
-                        particle_element=("DG", 0))
-    proj = Projector(tm.mesh, kernel="gaussian", width=D, spanwise_depth=lz, space="DG0", warn=False,
-                     quadrature_degree=1, reuse_tolerance=0.01 * D, distributed=kind == "distributed")
+    walls = [FreeSlip("left"), FreeSlip("right"), NoSlip("bottom"), NoSlip("top")]
+    if dim == 2:
+        tm = box_mesh(comm, (round(lx / D), round(ly / D)), (0.0, 0.0), (lx, ly))
+        solver = VANSSolver(tm, walls, rho=RHO_F, eta=ETA, gravity=(0.0, -G), model="A", convection="none",
+                            particle_element=("DG", 0))
+        periodic = {"spanwise_depth": lz}
+    else:
+        # cells of 2 d (two across the periodic depth): a few thousand dofs, the coupling's 3D path
+        tm = box_mesh(comm, (round(lx / (2 * D)), round(ly / (2 * D)), 2), (0.0, 0.0, 0.0), (lx, ly, lz))
+        solver = VANSSolver(tm, walls, rho=RHO_F, eta=ETA, gravity=(0.0, -G, 0.0), model="A",
+                            convection="none", particle_element=("DG", 0), periodic=(False, False, True))
+        periodic = {"periodic_lengths": (None, None, lz)}
+    proj = Projector(tm.mesh, kernel="gaussian", width=D, space="DG0", warn=False, quadrature_degree=1,
+                     reuse_tolerance=0.01 * D, distributed=kind == "distributed", **periodic)
     cpl = VANSDEMCoupling(sim, solver, proj, DragLaw("lacaze", xi=1.0), rho_f=RHO_F, eta=ETA, n_sub=n_sub,
                           exchange=exchange)
     cpl.initialise(steady=True)
-    for _ in range(STEPS):
-        cpl.step(dt_f)
+    mass = max(abs(cpl.step(dt_f)["mass_residual"]) for _ in range(STEPS if dim == 2 else STEPS_3D))
     led = cpl.ledger
     out = {"fluid_loss": led.fluid_loss[:2].tolist(), "particle_gain": led.particle_gain[:2].tolist(),
-           "residual": float(np.abs(led.residual).max() / led.scale)}
+           "residual": float(np.abs(led.residual).max() / led.scale),
+           "mass_residual": mass}
     if kind == "distributed":
         g = sim.gather()
         out["x"], out["v"] = g["x"], g["v"]
@@ -127,6 +138,14 @@ def main() -> None:
                 r["distributed_vs_1_rank"] = compare(dist, one)
                 r["replicated_vs_1_rank"] = compare(ref, one)
         res[exchange] = r
+    ref = run("replicated", "semi-implicit", comm, dim=3)
+    shuf = run("shuffled", "semi-implicit", comm, perm, dim=3)
+    one = run("replicated", "semi-implicit", MPI.COMM_SELF, dim=3) if comm.rank == 0 else None
+    if comm.rank == 0:
+        res["3d_periodic"] = {"shuffled": compare(shuf, ref), "vs_1_rank": compare(ref, one),
+                              "residual": [ref["residual"], one["residual"]],
+                              "mass_residual": [ref["mass_residual"], one["mass_residual"]],
+                              "travel_d": float(np.abs(ref["x"][:, 0] - cloud()[0][:, 0]).max() / D)}
     if comm.rank == 0:
         print(json.dumps(res))
         sys.stdout.flush()

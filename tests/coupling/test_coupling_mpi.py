@@ -15,7 +15,8 @@ the debt, v̄_i) or a grain missing from a mesh rank shows up far above that (me
 only the DEM's cell sort permutes the grains: not carrying the arrays gives Δx = 0.04 d and Δv = 0.05 U
 after 12 steps; on two ranks the arrays no longer match the owned grains in size). The exchange ledger
 (fluid loss = grain gain + pending, module docstring of vansfem/coupling/step.py) must close to round-off on
-both.
+both. The same spawn runs the replicated cloud in the 3D VANS periodic in z on 2 ranks and on 1
+(the 1-rank check of the 3D periodic coupled run is tests/coupling/test_vans_3d_periodic.py).
 """
 
 import json
@@ -69,6 +70,20 @@ def test_mpi_distributed_dem_coupling_2_ranks_agrees_with_1_rank(res):
     sens = max(partition["dx_d"], r["shuffled"]["dx_d"])
     assert d1["dx_d"] <= 10 * sens + FLOOR_X, r
     assert d1["dv"] <= 10 * max(partition["dv"], r["shuffled"]["dv"]) + FLOOR_V, r
+
+
+def test_mpi_3d_periodic_coupling_on_two_ranks_agrees_with_1_rank(res):
+    # the cloud in the 3D VANS periodic in z (tests/coupling/test_vans_3d_periodic.py on 1 rank): on 2
+    # ranks the exchange ledger closes and the fluid volume is conserved to round-off, and the grains
+    # agree with the 1-rank run within 10x the summation-order sensitivity δ_order (shuffled grains)
+    r = res["3d_periodic"]
+    assert r["travel_d"] > 1.0, r
+    for residual in r["residual"]:
+        assert residual < 1e-13, r
+    for mass in r["mass_residual"]:
+        assert mass < 1e-12, r
+    assert r["vs_1_rank"]["dx_d"] <= 10 * r["shuffled"]["dx_d"] + FLOOR_X, r
+    assert r["vs_1_rank"]["dv"] <= 10 * r["shuffled"]["dv"] + FLOOR_V, r
 
 
 def test_mpi_scene_key_dem_distributed_is_refused_where_not_supported(tmp_path):

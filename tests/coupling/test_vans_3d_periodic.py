@@ -3,7 +3,10 @@
 A column cut from the quick demo's (a = 0.5, L_i = 6 d, L_z = 3 d, Δz_V = d) runs 4 fluid steps through
 the collapse driver: the exchange ledger balances to round-off (momentum, vansfem.coupling.step) and
 the fluid volume is conserved to the direct solver's round-off, as in 2D; the solver's periodic
-reduction itself is checked against an exact flow in tests/vans/test_periodic_vans.py.
+reduction itself is checked against an exact flow in tests/vans/test_periodic_vans.py. On 2 ranks the
+coupled 3D periodic step (a thrown cloud of 120 grains, 6 fluid steps, in the spawn of
+tests/coupling/mpi_coupling_cases.py: ledger, fluid volume and the 1-rank run) is
+tests/coupling/test_coupling_mpi.py::test_mpi_3d_periodic_coupling_on_two_ranks_agrees_with_1_rank.
 """
 
 import pytest
