@@ -137,21 +137,34 @@ def _cpu(folder: Path, summary: dict) -> dict:
             "load_average_at_piece_ends": [round(p["load_average"], 1) for p in pieces]}
 
 
-def compare(series: dict, d: float) -> dict:
-    """Front X_f and centre-of-mass height Y_g gaps 3D − 2D over the common span, in d."""
+STUDY_SPAN = 5.0
+"""t√(g/H_i) of the speed–accuracy and parallel studies' runs: the gaps are also given over [0, 5]."""
+
+
+def _gaps(series: dict, d: float, t_end: float) -> dict:
     s2, s3 = series["2d"], series["3d"]
-    t_end = min(s2["t_star"][-1], s3["t_star"][-1])
     keep = s2["t_star"] <= t_end + 1e-12
     t = s2["t_star"][keep]
-    out = {"common_span_t_star": [float(t[0]), float(t[-1])]}
+    out = {"span_t_star": [float(t[0]), float(t[-1])]}
     for key in ("X_f", "Y_g"):
         gap = (np.interp(t, s3["t_star"], s3[key]) - s2[key][keep]) / d
         tag = "front" if key == "X_f" else "Y_g"
         out[f"{tag}_rms_gap_d"] = float(np.sqrt(np.mean(gap**2)))
         out[f"{tag}_max_gap_d"] = float(np.max(np.abs(gap)))
         out[f"{tag}_gap_at_end_d"] = float(gap[-1])
-    out["runout_at_common_end"] = {k: float(np.interp(t_end, series[k]["t_star"], series[k]["runout"]))
-                                   for k in ("2d", "3d")}
+    out["runout_at_end"] = {k: float(np.interp(t_end, series[k]["t_star"], series[k]["runout"]))
+                            for k in ("2d", "3d")}
+    return out
+
+
+def compare(series: dict, d: float) -> dict:
+    """Front X_f and centre-of-mass height Y_g gaps 3D − 2D over the common span (and [0, 5]), in d."""
+    t_end = min(series["2d"]["t_star"][-1], series["3d"]["t_star"][-1])
+    out = _gaps(series, d, t_end)
+    out["common_span_t_star"] = out.pop("span_t_star")
+    out["runout_at_common_end"] = out.pop("runout_at_end")
+    if t_end > STUDY_SPAN + 1e-9:
+        out[f"to_t{STUDY_SPAN:g}"] = _gaps(series, d, STUDY_SPAN)
     return out
 
 
