@@ -19,11 +19,13 @@ Cases (``--case``):
   of the seed's mesh (:func:`price`; kept in DIR/price.json,
   reused with ``--reuse``; ``--only-price`` stops there).
 
-``--reuse`` takes finished run folders (with summary.json) instead of running again; ``--png`` draws
-X_f(t) and Y_g(t) of the two runs.
+``--phi-peaks`` adds the peak projected φ of the column at rest by quadrature degree of the projection
+(:func:`phi_peaks`). ``--reuse`` takes finished run folders (with summary.json) instead of running
+again; ``--png`` draws X_f(t) and Y_g(t) of the two runs.
 
 Usage: python benchmarks/vans_2d_3d.py [--case quick|seed] [--out DIR] [--ranks N] [--piece S]
-       [--end-time T] [--price N] [--reuse] [--write FILE.json] [--png FILE.png]
+       [--end-time T] [--price N] [--only-price] [--phi-peaks] [--reuse] [--write FILE.json]
+       [--png FILE.png]
     python benchmarks/vans_2d_3d.py --write docs/figures/vans_2d_3d_quick.json
     python benchmarks/vans_2d_3d.py --case seed --ranks 2 --piece 2280 --price 4 \
         --write docs/figures/vans_2d_3d_seed.json --png docs/figures/vans_2d_3d_seed.png
@@ -265,6 +267,46 @@ def price(steps: int) -> dict:
     return out
 
 
+def phi_peaks(scene_toml: Path) -> dict:
+    """Peak projected φ of the seed's column at rest (t = 0), 2D and 3D, by quadrature degree of the weights.
+
+    The DG0 value of a cell is the degree-q rule of the Gaussian kernel sum over the cell: q = 1 samples
+    it at the centroid. The 3D cells are Δx_V × Δy_V × Δz_V = d × d × 10 d (six tetrahedra) for a kernel
+    of width d, the 2D ones d × d (the kernel sum divided by L_z). Returns, per case, the peak, where
+    (in d) and the cells above φ_max = 0.64.
+    """
+    import dolfinx_solver  # noqa: F401
+    from mpi4py import MPI
+
+    from meshes.collapse import collapse_box_2d, collapse_box_3d
+    from vansfem.coupling.projection import Projector
+    from vansfem.runs.preparation import column_spec, prepare_column_checked
+    from vansfem.runs.scene import load_scene
+
+    scene = load_scene(scene_toml)
+    si = scene.si()
+    d = si.d
+    spec, contact = column_spec(scene)
+    col = prepare_column_checked(spec, contact, True, log=lambda *a, **k: None)
+    x, r = col.state.x, col.state.radius
+    out = {}
+
+    def peak(proj, pts):
+        rep = proj.project(pts, r).report
+        return {"phi_peak": float(rep.phi_peak), "at_d": (np.asarray(rep.phi_peak_location) / d).tolist(),
+                "cells_above_0.64": int(rep.n_exceeding)}
+
+    tm2 = collapse_box_2d(MPI.COMM_WORLD, si.L_x, si.L_y, d)
+    out["2d_q1"] = peak(Projector(tm2.mesh, kernel="gaussian", width=d, spanwise_depth=si.L_z, space="DG0",
+                                  quadrature_degree=1, phi_max=0.64, warn=False), x[:, :2])
+    tm3 = collapse_box_3d(MPI.COMM_WORLD, si.L_x, si.L_y, si.L_z, d, scene.fluid.cell_depth * d)
+    for q in (1, 2, 3):
+        out[f"3d_q{q}"] = peak(Projector(tm3.mesh, kernel="gaussian", width=d, space="DG0",
+                                         periodic_lengths=(None, None, si.L_z), quadrature_degree=q,
+                                         phi_max=0.64, warn=False), x)
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", choices=tuple(CASES), default="quick")
@@ -276,6 +318,8 @@ def main() -> None:
                          "the 2D run goes to rest")
     ap.add_argument("--price", type=int, default=None, metavar="N", help="price a seed 3D step, N steps")
     ap.add_argument("--only-price", action="store_true", help="with --price: price and stop (no runs)")
+    ap.add_argument("--phi-peaks", action="store_true",
+                    help="the peak projected φ at t = 0 by quadrature degree (reads DIR/3d/scene.toml)")
     ap.add_argument("--price-one", default=None, help=argparse.SUPPRESS)
     ap.add_argument("--reuse", action="store_true", help="read the finished runs already in --out")
     ap.add_argument("--write", default=None, help="also write the JSON to this file")
@@ -294,6 +338,8 @@ def main() -> None:
         price_path.write_text(json.dumps(price(args.price), indent=1) + "\n")
     if price_path.exists():
         result["price"] = json.loads(price_path.read_text())
+    if args.phi_peaks:
+        result["phi_peaks_t0"] = phi_peaks(out / "3d" / "scene.toml")
     if args.only_price:
         print(json.dumps(result, indent=1))
         return
