@@ -220,12 +220,16 @@ class VANSModel:
                                  reuse_preconditioner=False,
                                  periodic=None if f.dimension == "2d" else (False, False, True))
         # centroid rule for the Gaussian weights: DG0 cell averages converge at rate 2 with it and it is
-        # 1.7x cheaper than the degree-2 rule (docs/projection.md)
+        # 1.7x cheaper than the degree-2 rule (docs/projection.md). In 3D the seed's cells are 10 d deep
+        # for a kernel of width d: one point per cell samples the kernel sum instead of averaging it
+        # (the seed's column at rest: peak φ 0.739 against 0.667 with the degree-2 rule and 0.634 in 2D,
+        # docs/coupling.md "3D: periodic in z"), so 3D takes the degree-2 rule
         self.projector = Projector(tm.mesh, kernel=f.kernel,
                                    width=f.kernel_width * d if f.kernel == "gaussian" else None,
                                    spanwise_depth=spanwise, space="DG0",
                                    periodic_lengths=None if f.dimension == "2d" else (None, None, si.L_z),
-                                   quadrature_degree=1, reuse_tolerance=_reuse_tolerance(f, d),
+                                   quadrature_degree=1 if f.dimension == "2d" else 2,
+                                   reuse_tolerance=_reuse_tolerance(f, d),
                                    phi_max=PHI_DENSE, warn=False, distributed=setup.scene.dem.distributed)
         # dem.distributed: the coupling steps the distributed DEM itself; the driver reads it through
         # `preparation.DistributedRunDEM` (synced at each record); no checkpoints yet
