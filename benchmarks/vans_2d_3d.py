@@ -359,7 +359,20 @@ def main() -> None:
         result[name].update(_cpu(folder, s))
         d = s["si"]["d"]
     result.update(compare(series, d))
-    result["cost_ratio_3d_over_2d"] = result["3d"]["wall_time_s"] / result["2d"]["wall_time_s"]
+    # the runs may end at different times (the 2D seed run to rest): cost per fluid step (the same Δt_f),
+    # wall and CPU summed over the ranks, and the wall time to the common end (the series' wall_s)
+    per_step = {}
+    for k in ("2d", "3d"):
+        r = result[k]
+        cpu = r["cpu_s_per_rank"] * r["n_ranks"] / r["fluid_steps"] if "cpu_s_per_rank" in r else None
+        per_step[k] = {"wall_s": r["wall_time_s"] / r["fluid_steps"], "cpu_s_all_ranks": cpu}
+    result["per_fluid_step"] = per_step
+    result["cost_ratio_3d_over_2d"] = per_step["3d"]["wall_s"] / per_step["2d"]["wall_s"]
+    if per_step["2d"]["cpu_s_all_ranks"] and per_step["3d"]["cpu_s_all_ranks"]:
+        result["cpu_ratio_3d_over_2d"] = per_step["3d"]["cpu_s_all_ranks"] / per_step["2d"]["cpu_s_all_ranks"]
+    t_common = result["common_span_t_star"][1]
+    result["wall_s_to_common_end"] = {k: float(np.interp(t_common, series[k]["t_star"], series[k]["wall_s"]))
+                                      for k in ("2d", "3d")}
     result["load_average"] = os.getloadavg()[0]
     text = json.dumps(result, indent=1)
     print(text)
