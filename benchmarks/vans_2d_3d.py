@@ -20,15 +20,19 @@ Cases (``--case``):
   reused with ``--reuse``; ``--only-price`` stops there).
 
 ``--phi-peaks`` adds the peak projected φ of the column at rest by quadrature degree of the projection
-(:func:`phi_peaks`). ``--reuse`` takes finished run folders (with summary.json) instead of running
-again; ``--png`` draws X_f(t) and Y_g(t) of the two runs.
+(:func:`phi_peaks`). ``--reuse`` takes finished run folders (a summary.json not "interrupted") instead
+of running again; ``--png`` draws X_f(t) and Y_g(t) of the two runs.
 
 Usage: python benchmarks/vans_2d_3d.py [--case quick|seed] [--out DIR] [--ranks N] [--piece S]
        [--end-time T] [--price N] [--only-price] [--phi-peaks] [--reuse] [--write FILE.json]
        [--png FILE.png]
-    python benchmarks/vans_2d_3d.py --write docs/figures/vans_2d_3d_quick.json
-    python benchmarks/vans_2d_3d.py --case seed --ranks 2 --piece 2280 --price 4 \
-        --write docs/figures/vans_2d_3d_seed.json --png docs/figures/vans_2d_3d_seed.png
+    python benchmarks/vans_2d_3d.py --out output/vans_2d_3d --write docs/figures/vans_2d_3d_quick.json
+    nice -n 5 python benchmarks/vans_2d_3d.py --case seed --out output/seed3d --ranks 2 --end-time 5 \
+        --price 4 --phi-peaks --piece 2280 --write docs/figures/vans_2d_3d_seed.json \
+        --png docs/figures/vans_2d_3d_seed.png
+
+CPU times are those of the child processes (`resource.getrusage`, their start-up included), summed
+over the pieces of a resumed run.
 """
 
 from __future__ import annotations
@@ -71,6 +75,12 @@ def _children_cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
+def _finished(folder: Path) -> bool:
+    """Whether the run in ``folder`` has ended (an interrupted run also writes its summary)."""
+    path = folder / "summary.json"
+    return path.exists() and not json.loads(path.read_text())["status"].startswith("interrupted")
+
+
 def _run_piece(cmd: list[str], folder: Path, ranks: int, piece: float | None) -> bool:
     """Run ``cmd`` (under mpiexec -n ranks if > 1); log its CPU/wall to folder/cpu_s.json; True if it ended.
 
@@ -91,8 +101,9 @@ def _run_piece(cmd: list[str], folder: Path, ranks: int, piece: float | None) ->
     log["pieces"].append({"cpu_s": _children_cpu() - c0, "wall_s": time.perf_counter() - w0, "ranks": ranks,
                           "load_average": os.getloadavg()[0], "command": " ".join(cmd)})
     log_path.write_text(json.dumps(log, indent=1) + "\n")
-    done = (folder / "summary.json").exists()
-    if rc != 0 and not (folder / "checkpoint.npz").exists():
+    done = _finished(folder)
+    # the demo's own checks may fail after its summary (a run shorter than its first pressure snapshot)
+    if rc != 0 and not done and not (folder / "checkpoint.npz").exists():
         raise SystemExit(f"{' '.join(cmd)} failed with exit status {rc} and left no checkpoint")
     return done
 
@@ -100,10 +111,10 @@ def _run_piece(cmd: list[str], folder: Path, ranks: int, piece: float | None) ->
 def run_case(name: str, case: str, folder: Path, ranks: int, piece: float | None, end_time: float | None,
              reuse: bool) -> bool:
     """Run (or resume, or with ``reuse`` read) one of the two runs; True if its summary exists."""
-    if reuse and (folder / "summary.json").exists():
+    if reuse and _finished(folder):
         return True
     cap = end_time if name == "3d" else None
-    if (folder / "checkpoint.npz").exists() and not (folder / "summary.json").exists():
+    if (folder / "checkpoint.npz").exists() and not _finished(folder):
         if cap is not None:
             _cap_end_time(folder / "scene.toml", cap)
         cmd = [sys.executable, "-m", "vansfem.runs.cli", "run", "--resume", str(folder), "--no-progress"]
