@@ -24,6 +24,8 @@ run to step 12 (with a rebalancing), against the uninterrupted run. The DEM's la
 the same bar as the distributed run with the replicated one (10 δ_order plus the floors): a 2-rank coupled
 run is not bit-reproducible itself (MUMPS; docs/reliability.md, "Checkpoints"), so the fluid of the resumed
 run may differ in the last bits. The control, resumed with ũ_i dropped, must be far off.
+The same spawn runs the replicated cloud in the 3D VANS periodic in z on 2 ranks and on 1
+(the 1-rank check of the 3D periodic coupled run is tests/coupling/test_vans_3d_periodic.py).
 """
 
 import json
@@ -136,6 +138,20 @@ def test_mpi_distributed_coupled_checkpoint_resumes_as_the_uninterrupted_run(res
     if exchange == "semi-implicit":
         # the bar discriminates: without the lagged ũ_i the resumed run is far off (measured 0.12 d)
         assert r["resumed_without_u_tilde"]["dx_d"] > 1e3 * (10 * order["dx_d"] + FLOOR_X), r
+
+
+def test_mpi_3d_periodic_coupling_on_two_ranks_agrees_with_1_rank(res):
+    # the cloud in the 3D VANS periodic in z (tests/coupling/test_vans_3d_periodic.py on 1 rank): on 2
+    # ranks the exchange ledger closes and the fluid volume is conserved to round-off, and the grains
+    # agree with the 1-rank run within 10x the summation-order sensitivity δ_order (shuffled grains)
+    r = res["3d_periodic"]
+    assert r["travel_d"] > 1.0, r
+    for residual in r["residual"]:
+        assert residual < 1e-13, r
+    for mass in r["mass_residual"]:
+        assert mass < 1e-12, r
+    assert r["vs_1_rank"]["dx_d"] <= 10 * r["shuffled"]["dx_d"] + FLOOR_X, r
+    assert r["vs_1_rank"]["dv"] <= 10 * r["shuffled"]["dv"] + FLOOR_V, r
 
 
 def test_mpi_scene_key_dem_distributed_default_and_refusal():
