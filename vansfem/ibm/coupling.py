@@ -12,6 +12,10 @@ One step t^n → t^{n+1} (Δt_f = n_sub Δt_DEM):
 3. the indicator is rebuilt at the new positions with the new velocities and spins;
 4. the fluid advances one step with the implicit penalised forcing; F_j, T_j are evaluated.
 
+With the direct forcing (``flow.forcing == "direct"``) F_j, T_j are explicit as a whole (no split), and the
+first sub-cycle sees the fluid's force at its initial state (the buoyancy of a fluid at rest) instead of
+zero.
+
 Without the split, the explicit force would be unstable as soon as ρV Δt_f/(m_p τ) > 2, i.e. for any
 strong penalty τ ≪ Δt_f; with it, the coupling is the explicit (staggered) one of direct-forcing IBM
 (Uhlmann 2005; Kempe & Fröhlich 2012) for the rest, whose rate term keeps it stable for ρ_p/ρ_f > 1
@@ -51,6 +55,11 @@ class IBMDEMCoupling:
         self.time = 0.0
         self.steps = 0
         self._place()
+        if flow.forcing == "direct":
+            # the fluid's force at its initial state (at rest, hydrostatic p⁰, f_h = 0): the buoyancy
+            # −ρ V_j^α g, so that the first sub-cycle does not load the contacts with the full weight (an
+            # impulse that rings a packed column at rest, docs/ibm.md §3); the penalty keeps the zero start
+            self.force, self.torque = flow.hydrodynamic_forces(include_rate=False)
 
     def _place(self) -> None:
         s = self.sim.state

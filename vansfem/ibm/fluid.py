@@ -120,6 +120,11 @@ class IBMFlow:
             "rigid" with "richardson" is the multidirect forcing of the first version.
         forcing_tol: direct forcing: stop the iterations once the residual on the forced nodes is
             ≤ forcing_tol · max |U| there (0: always k solves).
+        rate_velocity: direct forcing: the velocity of the rate term ρ d/dt ∫_{V_j} u of (1.4)–(1.5),
+            "solenoidal" (default: u^k = ũ^k − Δt/(ρc₀^k)∇φ^k, the end-of-step velocity of every level, so
+            that F_j carries the pressure of the new level) or "predicted" (ũ^k, the velocity-step field;
+            the first version, whose rate term adds the step-to-step change of the pressure increment's
+            force, (1/c₀)Δ∫_{V_j}∇φ, and makes a resting packed column unstable, docs/ibm.md §3).
         forcing_blend: direct forcing: end the step with one more forcing pass applied pointwise,
             ũ ← ũ + Δt Δf/(ρc₀) = (1 − α2) ũ + m2 (Uhlmann's update without a re-solve: ũ = U exactly
             where α2 = 1, the balance stays exact, the viscous term sees the ũ before the pass).
@@ -133,7 +138,7 @@ class IBMFlow:
                  pressure_update: str = "rotational", convection: str = "implicit",
                  forcing: str = "penalty", forcing_iterations: int = 1, forcing_blend: bool = False,
                  forcing_update: str = "anderson", forcing_target: str = "half",
-                 forcing_tol: float = 0.0) -> None:
+                 forcing_tol: float = 0.0, rate_velocity: str = "solenoidal") -> None:
         if scheme not in ("monolithic", "fractional"):
             raise ValueError(f"scheme = {scheme!r} is out of range: allowed 'monolithic' or 'fractional'")
         if pressure_update not in ("rotational", "standard"):
@@ -157,6 +162,10 @@ class IBMFlow:
             raise ValueError(f"forcing_target = {forcing_target!r} is out of range: allowed 'rigid', "
                              "'blend' or 'half'")
         self.forcing_target = forcing_target
+        if rate_velocity not in ("solenoidal", "predicted"):
+            raise ValueError(f"rate_velocity = {rate_velocity!r} is out of range: allowed 'solenoidal' or "
+                             "'predicted'")
+        self.rate_velocity = rate_velocity
         if not (np.isfinite(forcing_tol) and 0.0 <= forcing_tol < 1.0):
             raise ValueError(f"forcing_tol = {forcing_tol!r} is out of range: allowed [0, 1)")
         self.forcing_update = forcing_update
@@ -421,6 +430,14 @@ class IBMFlow:
         self._div = fem.Function(Q)                      # Π_{P1} ∇·ũ^{n+1}
         nq = self._p.x.array.shape[0]
         self._phi_hist = [(np.zeros(nq), 1.0), (np.zeros(nq), 1.0)]   # (φ^k, c0 of step k), k = n, n−1
+        if self.forcing == "direct":
+            # ∫ φ_v ∇φ, ∫ φ_v x × ∇φ: the projection's share of ∫_{V_j} u, ∫_{V_j} r × u (rate term)
+            x = ufl.SpatialCoordinate(msh)
+            v1 = ufl.TestFunction(self.V1)
+            gp = ufl.grad(self._phi)
+            self._gphi_form = fem.form(ufl.inner(gp, v1) * ufl.dx)
+            self._kphi_form = fem.form(ufl.inner(ufl.cross(x, gp), v1) * ufl.dx if gdim == 3 else
+                                       (x[0] * gp[1] - x[1] * gp[0]) * ufl.TestFunction(self.S1) * ufl.dx)
         # p^0: the hydrostatic balance of ρg + G along the non-periodic axes (the fluid at rest)
         fvec = np.where(np.array(self.periodic[:gdim]), 0.0, self.rho * self.g + self.G)
         if np.any(fvec != 0):
@@ -832,6 +849,14 @@ class IBMFlow:
         gv = self._vertex_vector(self._g_form, self.V1).reshape(-1, gdim)
         kv = self._vertex_vector(self._k_form, self.V1 if gdim == 3 else self.S1)
         kv = kv.reshape(-1, 3) if gdim == 3 else kv.reshape(-1, 1)
+        if self.forcing == "direct" and self.rate_velocity == "solenoidal":
+            # ∫_{V_j} u of the solenoidal u = ũ − Δt/(ρc₀)∇φ of the last step (c₀ of that step): in the BDF
+            # difference of the rate term the φ^k then join p* (the standard form of the fractional step),
+            # so F_j carries the pressure of the new level instead of (1/c₀) Δ∫_{V_j}∇φ
+            sc = self.dt / (self.rho * self._phi_hist[0][1])
+            gv = gv - sc * self._vertex_vector(self._gphi_form, self.V1).reshape(-1, gdim)
+            kphi = self._vertex_vector(self._kphi_form, self.V1 if gdim == 3 else self.S1)
+            kv = kv - sc * kphi.reshape(kv.shape)
         e_p = ind.entries_point
         e_g = ind.entries_grain
         a = self._coef_owned
