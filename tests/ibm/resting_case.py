@@ -12,7 +12,9 @@ Two cases (docs/ibm.md §3 "Grains at rest"), each printing one JSON line ``RESU
   runner's `IBMModel`, F_y/B and the walls' load per fluid step.
 
 Usage: ``python tests/ibm/resting_case.py stack '{"rate_velocity": "predicted"}'`` (options as JSON:
-n, steps, rate_velocity, k) or ``python tests/ibm/resting_case.py column '{"steps": 40}'``.
+n, steps, rate_velocity, k, start = "buoyancy" | "zero") or
+``python tests/ibm/resting_case.py column '{"steps": 40}'`` (steps, rate_velocity, pressure_update =
+"rotational" | "standard").
 """
 
 import json
@@ -30,7 +32,8 @@ comm = MPI.COMM_WORLD
 D, G_ACC, RHO_P, RHO_F, ETA, K_N = 1.5e-4, 9.81, 2500.0, 976.5625, 8.8226e-4, 1.1702
 
 
-def stack(n: int = 6, steps: int = 20, rate_velocity: str = "solenoidal", k: int = 3) -> dict:
+def stack(n: int = 6, steps: int = 20, rate_velocity: str = "solenoidal", k: int = 3,
+          start: str = "buoyancy") -> dict:
     from dolfinx import mesh
 
     from dem.contact import ContactModel
@@ -65,17 +68,21 @@ def stack(n: int = 6, steps: int = 20, rate_velocity: str = "solenoidal", k: int
                      Domain.box([0, 0, 0], [3 * d, 3 * H, 3 * d], periodic=(True, False, True)),
                      gravity=(0, -g, 0))
     cpl = IBMDEMCoupling(flow, sim, substeps=max(1, math.ceil(dt / sim.dt)))
+    if start == "zero":
+        cpl.force[:] = 0.0          # the first version's start: the first sub-cycle sees no buoyancy
     B = RHO_F * g * float(np.sum(flow.solid_volumes))
     t0 = time.perf_counter()
     ratio = []
     for _ in range(steps):
         cpl.step()
         ratio.append(float(np.sum(cpl.force[:, 1])) / B)
-    return {"case": "stack", "n": n, "rate_velocity": rate_velocity, "dofs": flow.num_dofs(), "dt": dt,
-            "substeps": cpl.substeps, "force_over_buoyancy": ratio, "wall_s": time.perf_counter() - t0}
+    return {"case": "stack", "n": n, "rate_velocity": rate_velocity, "start": start, "dofs": flow.num_dofs(),
+            "dt": dt, "substeps": cpl.substeps, "force_over_buoyancy": ratio,
+            "wall_s": time.perf_counter() - t0}
 
 
-def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float = 2.0) -> dict:
+def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float = 2.0,
+           pressure_update: str = "rotational") -> dict:
     from vansfem.runs.fluid_models import IBMModel
     from vansfem.runs.preparation import prepare
     from vansfem.runs.scene import (
@@ -100,6 +107,8 @@ def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float
     setup = prepare(scene, comm, log=lambda *a: None)
     model = IBMModel(setup, comm, None)
     model.flow.rate_velocity = rate_velocity
+    if pressure_update == "standard":
+        model.flow._chi = 0.0       # p^{n+1} = p^n + φ (the divergence solve is then skipped)
     sim = model.sim
     weight = float(np.sum(sim.state.mass)) * setup.si.g
     t0 = time.perf_counter()
@@ -109,9 +118,10 @@ def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float
         B = model.buoyancy()
         ratio.append(float(np.sum(model.coupling.force[:, 1])) / B)
         walls.append(-float(sum(f[1] for f in sim.wall_forces(mean=True).values())) / (weight - B))
-    return {"case": "column", "rate_velocity": rate_velocity, "n_grains": int(sim.state.n),
-            "dofs": model.num_dofs, "dt": setup.si.dt_fluid, "force_over_buoyancy": ratio,
-            "walls_over_buoyant_weight": walls, "wall_s": time.perf_counter() - t0}
+    return {"case": "column", "rate_velocity": rate_velocity, "pressure_update": pressure_update,
+            "n_grains": int(sim.state.n), "dofs": model.num_dofs, "dt": setup.si.dt_fluid,
+            "force_over_buoyancy": ratio, "walls_over_buoyant_weight": walls,
+            "wall_s": time.perf_counter() - t0}
 
 
 if __name__ == "__main__":

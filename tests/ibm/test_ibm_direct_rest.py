@@ -4,8 +4,8 @@ A stack of six grains resting on the floor (tests/ibm/resting_case.py, the fluid
 the reduced microscale collapse, docs/ibm.md §3 "Grains at rest") starts at the contact overlaps of its
 buoyant weight: at rest the fluid must carry Σ_j ρ V_j^α g, so F_y/B = 1 is the exact answer. With the rate
 term of (1.4)–(1.5) taken on the velocity-step field ũ (the first version) the stack is unstable (F_y/B
-swings through −3 … +6 within 20 steps, growing ≈ 1.2× per step); with the solenoidal velocity
-u = ũ − Δt/(ρc₀)∇φ it stays at 1 to 1.8 % (measured).
+swings through −3 … +6 within 20 steps, growing ≈ 1.4× per step with a period of 3 steps); with the
+solenoidal velocity u = ũ − Δt/(ρc₀)∇φ it stays at 1 to 1.8 % (measured).
 """
 
 import json

@@ -911,7 +911,8 @@ class IBMFlow:
 
         2D: per unit depth, the torque along z. The rate ρ d/dt ∫_{V_j} u uses the BDF formula of the
         last step (∫_{V_j} u at earlier steps is recorded by `set_grains`); it is left out after a
-        steady solve, before any step, or with ``include_rate=False``.
+        steady solve, before any step, or with ``include_rate=False``. Direct forcing: u is the solenoidal
+        ũ − Δt/(ρc₀)∇φ of each level (``rate_velocity``, docs/ibm.md §3 "Grains at rest").
         """
         Ff, Tf, Iu, Iru = self._grain_integrals()
         g3 = np.zeros(3)
