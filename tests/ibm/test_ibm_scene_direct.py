@@ -79,10 +79,12 @@ def test_bad_direct_forcing_is_refused_by_name(kw, fragment):
 def test_direct_forcing_quick_collapse_one_and_two_ranks(tmp_path, run_mpi):
     # the runner on the direct forcing (IBMModel → IBMFlow(forcing="direct")): the rest checks of the
     # penalty demo (walls carry the buoyant weight, the fluid the buoyancy, to 5 %: the relaxed column's
-    # contact fluctuation) and 2 ranks = 1 rank: the fluid agrees to its Krylov tolerance (1e-10; the first
-    # step's F, T to 1e-7 in tests/ibm/test_ibm_direct.py), which the ≈ 900 stiff-contact DEM sub-steps of
-    # the 8 warm-up + 2 steps amplify to 5.7e-5 d in the positions and 7e-5 in the column's hydrodynamic
-    # force (measured); an inconsistent partition (a ghost grain missed) moves both by O(1)
+    # contact fluctuation; measured 0.991 and 1.008 after a 4-step warm-up) and 2 ranks = 1 rank: the fluid
+    # agrees to its Krylov tolerance (1e-10; the first step's F, T to 1e-7 in tests/ibm/test_ibm_direct.py),
+    # which the stiff-contact DEM sub-steps may amplify (the first version, whose resting column rang: 5.7e-5
+    # d in the positions and 7e-5 in the column's hydrodynamic force; with the solenoidal rate term and the
+    # buoyancy start, docs/ibm.md §3: 8e-14 d and 2e-13); an inconsistent partition (a ghost grain missed)
+    # moves both by O(1)
     runs = {}
     for n in (1, 2):
         out = tmp_path / f"r{n}"
