@@ -542,7 +542,8 @@ class IBMModel:
     def setup(self) -> None:
         """Fluid steps with the gate closed until the fluid carries the grains' buoyancy to 1 %.
 
-        The fluid starts from rest (the first step's DEM sees no buoyancy); at most ``warmup_steps``.
+        The fluid starts from rest (the first step's DEM sees no buoyancy with the penalty, the buoyancy of
+        the fluid at rest with the direct forcing, `IBMDEMCoupling`); at most ``warmup_steps``.
         Records the load the walls carry against the buoyant weight (``rest_load`` of the summary).
         """
         sim = self.sim
