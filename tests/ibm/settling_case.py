@@ -6,7 +6,7 @@ equal the drag of the *fixed* array on the same mesh at the same relative superf
 K_h 6πηa ((1/|Ω|) ∫ u dV − v_p) (Stokes flow is Galilean invariant), K_h from a steady solve; and
 K_h against Zick & Homsy (1982) at φ = 0.064 (K = 2.810) measures the discretisation error.
 
-Prints one JSON line (rank 0).
+Usage: python tests/ibm/settling_case.py [d/Δx] [steps] [Λ] [penalty|direct]. Prints one JSON line (rank 0).
 """
 
 import json
@@ -29,7 +29,7 @@ from vansfem.ibm.indicator import InterfaceModel
 comm = MPI.COMM_WORLD
 
 
-def main(d_over_dx: float, n_steps: int, lam: float) -> dict:
+def main(d_over_dx: float, n_steps: int, lam: float, forcing: str = "penalty") -> dict:
     L = 1.0
     phi = 0.064
     a = (3 * phi / (4 * np.pi)) ** (1 / 3) * L
@@ -49,17 +49,24 @@ def main(d_over_dx: float, n_steps: int, lam: float) -> dict:
                     periodic=(True, True, True), pressure_gradient=[0.0, 1.0, 0.0], inertia=False,
                     prefix="fix_")
     fixed.set_grains(x0, [a])
-    fixed.solve_steady()
-    Ff, _ = fixed.hydrodynamic_forces(include_rate=False)
-    K_h = Ff[0, 1] / (6 * np.pi * eta * a * fixed.mean_velocity()[1])
     v_alpha = float(fixed.solid_volumes[0])
     m_p = rho_p * 4 / 3 * np.pi * a**3
     G = -rho * grav - (m_p - rho * v_alpha) * grav / L**3
-    # expected terminal slip of the coupled run, from K_h
-    slip = (m_p - rho * v_alpha) * g / (6 * np.pi * eta * a * K_h)
+    K_h = slip = None
+    if forcing == "penalty":
+        # the penalised fixed array is the reference of the penalised coupled run only
+        fixed.solve_steady()
+        Ff, _ = fixed.hydrodynamic_forces(include_rate=False)
+        K_h = Ff[0, 1] / (6 * np.pi * eta * a * fixed.mean_velocity()[1])
+        # expected terminal slip of the coupled run, from K_h
+        slip = (m_p - rho * v_alpha) * g / (6 * np.pi * eta * a * K_h)
+    # forcing="direct": the fractional step with the direct forcing (k = 3, explicit convection); the
+    # total momentum then reads ũ for the fluid and the solenoidal u for the rate term (docs/ibm.md §3)
+    extra = ({"scheme": "fractional", "forcing": "direct", "forcing_iterations": 3, "convection": "explicit"}
+             if forcing == "direct" else {})
     flow = IBMFlow(tm.mesh, rho, eta, model, dt=dt, lower=[0, 0, 0], upper=[L, L, L],
                    periodic=(True, True, True), gravity=grav[:3], pressure_gradient=G, inertia=True,
-                   bdf=2, prefix="set_")
+                   bdf=2, prefix="set_", **extra)
     state = ParticleState.from_arrays(x0.copy(), a, rho_p)
     contact = ContactModel(law="linear", restitution=0.9, friction=0.5, stiffness_normal=1e4)
     # the DEM's cell lists need a period >= 2 (2r + skin): give it a 3L period (a multiple of the
@@ -82,7 +89,8 @@ def main(d_over_dx: float, n_steps: int, lam: float) -> dict:
     last = hist[-1]
     return {"ranks": comm.size, "dofs": flow.num_dofs(), "d_over_dx": d_over_dx, "K_h": K_h,
             "K_zick_homsy": 2.810, "slip_expected": slip, "hist": hist,
-            "drag_over_fixed": last["drag"] / (6 * np.pi * eta * a * K_h * last["rel"]),
+            "drag_over_fixed": (None if K_h is None
+                                else last["drag"] / (6 * np.pi * eta * a * K_h * last["rel"])),
             "seconds_per_step": wall / n_steps}
 
 
@@ -90,6 +98,6 @@ if __name__ == "__main__":
     dd = float(sys.argv[1]) if len(sys.argv) > 1 else 5.0
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 30
     lam = float(sys.argv[3]) if len(sys.argv) > 3 else 3.0
-    res = main(dd, n, lam)
+    res = main(dd, n, lam, sys.argv[4] if len(sys.argv) > 4 else "penalty")
     if comm.rank == 0:
         print("RESULT " + json.dumps(res))
