@@ -164,3 +164,5 @@ def test_direct_bad_input_is_rejected():
         IBMFlow(msh, **ok, scheme="fractional", forcing="direct", forcing_target="solid")
     with pytest.raises(ValueError, match=r"forcing_tol = 1.0 is out of range: allowed \[0, 1\)"):
         IBMFlow(msh, **ok, scheme="fractional", forcing="direct", forcing_tol=1.0)
+    with pytest.raises(ValueError, match="rate_velocity = 'projected' is out of range"):
+        IBMFlow(msh, **ok, scheme="fractional", forcing="direct", rate_velocity="projected")
