@@ -81,6 +81,16 @@ def stack(n: int = 6, steps: int = 20, rate_velocity: str = "solenoidal", k: int
             "wall_s": time.perf_counter() - t0}
 
 
+def _packed_volume_ratio(model, setup) -> float:
+    """Σ_j V_j^α of the packed column over N × V^α of an isolated grain (the cut column's relaxation uses
+    the isolated one, `vansfem.runs.preparation`)."""
+    from vansfem.ibm.indicator import InterfaceModel, solid_volume
+
+    si = setup.si
+    iso = float(solid_volume(0.5 * si.d, InterfaceModel.named("Ro", si.sigma)))
+    return float(np.sum(model.flow.solid_volumes)) / (model.sim.state.n * iso)
+
+
 def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float = 2.0,
            pressure_update: str = "rotational") -> dict:
     from vansfem.runs.fluid_models import IBMModel
@@ -112,15 +122,17 @@ def column(steps: int = 40, rate_velocity: str = "solenoidal", resolution: float
     sim = model.sim
     weight = float(np.sum(sim.state.mass)) * setup.si.g
     t0 = time.perf_counter()
-    ratio, walls = [], []
+    ratio, walls, v_mean = [], [], []
     for _ in range(steps):
         model.step()
+        v_mean.append(float(np.mean(sim.state.v[:, 1])))       # the grains' mean vertical velocity [m/s]
         B = model.buoyancy()
         ratio.append(float(np.sum(model.coupling.force[:, 1])) / B)
         walls.append(-float(sum(f[1] for f in sim.wall_forces(mean=True).values())) / (weight - B))
     return {"case": "column", "rate_velocity": rate_velocity, "pressure_update": pressure_update,
             "n_grains": int(sim.state.n), "dofs": model.num_dofs, "dt": setup.si.dt_fluid,
-            "force_over_buoyancy": ratio, "walls_over_buoyant_weight": walls,
+            "force_over_buoyancy": ratio, "walls_over_buoyant_weight": walls, "v_mean_y": v_mean,
+            "sum_V_alpha_over_isolated": _packed_volume_ratio(model, setup),
             "wall_s": time.perf_counter() - t0}
 
 
