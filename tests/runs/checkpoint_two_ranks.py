@@ -22,27 +22,7 @@ from mpi4py import MPI
 from vansfem.runs.driver import run
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from test_checkpoint import CASES, ROUND_OFF, WALL, fluid_scene  # noqa: E402
-
-
-def _close(x, y, rtol: float = 1e-12) -> bool:
-    """x and y equal, numbers to ``rtol`` relative (an absolute floor of 1e-30), recursively."""
-    if isinstance(x, dict) and isinstance(y, dict):
-        return x.keys() == y.keys() and all(_close(x[k], y[k], rtol) for k in x)
-    if isinstance(x, list) and isinstance(y, list):
-        return len(x) == len(y) and all(_close(a, b, rtol) for a, b in zip(x, y, strict=True))
-    if isinstance(x, float | int) and isinstance(y, float | int) and not isinstance(x, bool):
-        return abs(x - y) <= rtol * max(abs(x), abs(y)) + 1e-30
-    return x == y
-
-
-def _no_wall(x):
-    """x without the wall times at any depth (the distributed DEM's per-rank ``timings_s``)."""
-    if isinstance(x, dict):
-        return {k: _no_wall(v) for k, v in x.items() if k not in WALL}
-    if isinstance(x, list):
-        return [_no_wall(v) for v in x]
-    return x
+from test_checkpoint import CASES, ROUND_OFF, WALL, _close, _no_wall, fluid_scene  # noqa: E402
 
 
 def main(out: Path, kinds: list[str]) -> None:

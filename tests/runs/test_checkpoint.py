@@ -384,12 +384,12 @@ def test_sigterm_on_a_vans_run_writes_a_checkpoint_and_the_run_resumes(tmp_path)
 
 
 def _close(x, y, rtol: float = 1e-12) -> bool:
-    """x and y equal, their numbers to ``rtol`` relative, at any depth."""
+    """x and y equal, numbers to ``rtol`` relative (an absolute floor of 1e-30), recursively."""
     if isinstance(x, dict) and isinstance(y, dict):
         return x.keys() == y.keys() and all(_close(x[k], y[k], rtol) for k in x)
     if isinstance(x, list) and isinstance(y, list):
         return len(x) == len(y) and all(_close(a, b, rtol) for a, b in zip(x, y, strict=True))
-    if isinstance(x, float) and isinstance(y, float):
+    if isinstance(x, float | int) and isinstance(y, float | int) and not isinstance(x, bool):
         return abs(x - y) <= rtol * max(abs(x), abs(y)) + 1e-30
     return x == y
 
