@@ -719,10 +719,10 @@ class VANSDEMCoupling:
     # -- checkpoint and restart (vansfem.runs.checkpoint) -------------------------------------------
     _LEDGER = ("fluid_loss", "particle_gain", "pending", "pressure_fluid", "pressure_particles")
     _GRAIN_ARRAYS = ("u_tilde", "gp_tilde", "debt", "beta_i", "v_ref")
+    """The per-grain arrays of the checkpoint (attributes ``_<name>``, one row per grain of `_grains`)."""
 
     def _grain_arrays(self) -> dict[str, np.ndarray]:
-        return {"u_tilde": self._u_tilde, "gp_tilde": self._gp_tilde, "debt": self._debt,
-                "beta_i": self._beta_i, "v_ref": self._v_ref}
+        return {k: getattr(self, "_" + k) for k in self._GRAIN_ARRAYS}
 
     def state_dict(self) -> dict[str, Any]:
         """The coupling's own state beyond the solver, the projector and the DEM (npz-storable).
@@ -782,11 +782,8 @@ class VANSDEMCoupling:
             mine = d
         for k in self._LEDGER:
             setattr(self.ledger, k, np.array(d[f"ledger.{k}"], dtype=float))
-        self._u_tilde = np.array(mine["u_tilde"], dtype=float)
-        self._gp_tilde = np.array(mine["gp_tilde"], dtype=float)
-        self._debt = np.array(mine["debt"], dtype=float)
-        self._beta_i = np.array(mine["beta_i"], dtype=float)
-        self._v_ref = np.array(mine["v_ref"], dtype=float)
+        for k in self._GRAIN_ARRAYS:
+            setattr(self, "_" + k, np.array(mine[k], dtype=float))
         self.n_steps = int(d["n_steps"])
         self.n_rebalances = int(d.get("n_rebalances", 0))
         self._warned = bool(d["warned"])
