@@ -138,7 +138,7 @@ class _ForceRecords:
         """Write this record's forces (collective when ``gather``: each rank holds its own grains' rows).
 
         Args:
-            ids: the grains' ids of the rows of F (on rank 0 every grain unless ``gather``).
+            ids: the grains' ids of the rows of F (unless ``gather``: every grain, sorted, on rank 0).
             F: the force on each of them [N], (n, 3).
             gather: gather the rows of every rank on rank 0 (the distributed DEM).
         """
@@ -147,14 +147,14 @@ class _ForceRecords:
         if self._t_release is None:
             self._t_release = now           # the driver's first record is at the release
         if gather:
-            parts = comm.gather((np.asarray(ids), np.asarray(F)), root=0)
-            if comm.rank == 0:
-                ids = np.concatenate([q[0] for q in parts])
-                F = np.concatenate([q[1] for q in parts])
+            from vansfem.coupling.exchange import gather_by_id
+
+            got = gather_by_id(comm, ids, {"F": F})
+            if got is not None:
+                ids, F = got["ids"], got["F"]
         if comm.rank == 0:
-            order = np.argsort(ids, kind="stable")
-            ids, F = np.asarray(ids)[order], np.asarray(F)[order]
-            # rank 0's grains: every grain (replicated DEM), or all of them sorted by id after the sync
+            # rank 0's grains: every grain (replicated DEM, ids = 0 … N − 1 in order), or all of them sorted
+            # by id after the sync
             st = self.sim.state
             if self._force_writer is None:
                 self._force_writer = HydroForceWriter(self.out, 0)
