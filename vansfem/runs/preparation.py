@@ -85,15 +85,13 @@ class DistributedRunDEM:
 
     def sync(self) -> None:
         """Gather the grains on rank 0 (by global id) and reduce the contacts and the elastic energy."""
+        from vansfem.coupling.exchange import gather_by_id
+
         d = self.dem
-        mine = {"id": d.global_ids, "x": d.owned("x"), "v": d.owned("v"), "omega": d.owned("omega"),
+        mine = {"x": d.owned("x"), "v": d.owned("v"), "omega": d.owned("omega"),
                 "radius": d.owned("radius"), "density": d.owned("density")}
-        parts = d.comm.gather(mine, root=0)
-        if parts is not None:
-            got = {k: np.concatenate([q[k] for q in parts]) for k in mine}
-            srt = np.argsort(got["id"], kind="stable")
-            got = {k: v[srt] for k, v in got.items()}
-        else:
+        got = gather_by_id(d.comm, d.global_ids, mine)       # rank 0: every grain, by id
+        if got is None:
             got = mine
         self._state = ParticleState(got["x"], got["v"], got["omega"], got["radius"], got["density"])
         self._contacts = d.contacts()
