@@ -131,7 +131,6 @@ class GrainExchange:
         """The sum over all copies of each grain, on every copy (n_visitors, k). Collective."""
         return self.to_visitors(self.to_owners(values))
 
-
     _ROUTING = ("send_ids", "send_counts", "recv_counts", "order", "visitor_ids")
 
     def state_dict(self) -> dict[str, Any]:
@@ -154,9 +153,8 @@ class GrainExchange:
         owned = np.asarray(owned_ids, dtype=np.int64).reshape(-1)
         send_ids = np.asarray(d["send_ids"], dtype=np.int64).reshape(-1)
         srt = np.argsort(owned, kind="stable")
-        pos = np.minimum(np.searchsorted(owned[srt], send_ids), max(owned.size - 1, 0))
-        found = not send_ids.size or np.array_equal(owned[srt][pos], send_ids)
-        if owned.size != int(d["n_owned"]) or not found:
+        pos, found = _lookup(owned[srt], send_ids)
+        if owned.size != int(d["n_owned"]) or not found.all():
             raise ValueError(f"the saved grain routing does not match this rank's {owned.size} owned grains "
                              f"(saved for {int(d['n_owned'])})")
         self._send_idx = srt[pos] if send_ids.size else np.zeros(0, dtype=np.int64)
@@ -204,8 +202,8 @@ def scatter_by_id(comm: MPI.Comm, ids: np.ndarray, arrays: dict[str, np.ndarray]
         saved = np.asarray(arrays["ids"], dtype=np.int64)
         parts = []
         for q, w in enumerate(wanted):
-            pos = np.minimum(np.searchsorted(saved, w), max(saved.size - 1, 0))
-            bad = np.flatnonzero(saved[pos] != w) if saved.size else np.arange(w.size)
+            pos, found = _lookup(saved, w)
+            bad = np.flatnonzero(~found)
             if bad.size:
                 parts = [f"grain {int(w[bad[0]])} of rank {q} is not among the {saved.size} saved grains"] \
                     * comm.Get_size()
@@ -215,6 +213,13 @@ def scatter_by_id(comm: MPI.Comm, ids: np.ndarray, arrays: dict[str, np.ndarray]
     if isinstance(got, str):
         raise ValueError(got)
     return got
+
+
+def _lookup(sorted_ids: np.ndarray, wanted: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The positions of ``wanted`` in ``sorted_ids`` and whether each is there (a valid index where not)."""
+    pos = np.minimum(np.searchsorted(sorted_ids, wanted), max(sorted_ids.size - 1, 0))
+    found = sorted_ids[pos] == wanted if sorted_ids.size else np.zeros(wanted.shape, dtype=bool)
+    return pos, found
 
 
 def _rows(values: np.ndarray) -> np.ndarray:
