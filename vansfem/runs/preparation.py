@@ -269,7 +269,7 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
         if rank == 0:
             inject_fault("column", rank)
             column = prepare_column_checked(spec, contact, cache, log)
-    if size > 1 and alone:
+    if alone:
         light = comm.bcast(None if rank else dataclasses.replace(column, state=_no_grains()), root=0)
         column = column if rank == 0 else light
     elif size > 1:
