@@ -316,8 +316,8 @@ def prepare(scene: Scene, comm: Any = None, log=print, cache: bool | str = True,
 
         from dem.parallel import DistributedSimulation
 
-        ids = (np.arange(state.n, dtype=np.int64) if rank == 0 else np.zeros(0, dtype=np.int64)) if alone \
-            else None
+        # rank 0 alone: its grains are 0 … N − 1, the others hold none (their state is empty)
+        ids = np.arange(state.n, dtype=np.int64) if alone else None
         dist = DistributedSimulation(state, contact, domain(), comm=MPI.COMM_WORLD if comm is None else comm,
                                      global_ids=ids, gravity=(0.0, -si.g, 0.0), dt=dt_p,
                                      dt_safety=scene.contact.dt_safety)
