@@ -1132,10 +1132,11 @@ class DistributedSimulation:
         if mine and "spring_rank_ptr" in d:
             ptr = np.asarray(d["spring_rank_ptr"], dtype=np.int64)
             own_springs = [(keys[ptr[q]:ptr[q + 1]], xi[ptr[q]:ptr[q + 1]]) for q in range(ptr.size - 1)]
-            keys, first = np.unique(keys, return_index=True)     # one spring per pair (the lower rank's)
-            xi = xi[first]
         if exact:
             keys, xi = keys[:0], xi[:0]     # each rank gets its own springs after the construction
+        elif own_springs is not None:
+            keys, first = np.unique(keys, return_index=True)     # one spring per pair (the lower rank's)
+            xi = xi[first]
         restore["spring_keys"], restore["spring_xi"] = keys, xi
         if exact:
             # the grains at the positions of the last rebuild (x_ref): distributed, cell-sorted (a stable
