@@ -36,9 +36,12 @@ import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from vansfem.runs.outputs import HydroForces
 
 __all__ = ["COLUMN_KEYS", "COSTS", "ERRORS", "FINER", "SA_COLUMNS", "SpeedAccuracy", "drag_error",
            "pareto_front", "series_gap", "speed_accuracy", "study_settings"]
@@ -110,7 +113,8 @@ def series_gap(t: np.ndarray, x: np.ndarray, t_ref: np.ndarray, x_ref: np.ndarra
     return float(np.sqrt(np.mean(gap**2)))
 
 
-def drag_error(folder: str | Path, reference: str | Path, d: float | None = None) -> float | None:
+def drag_error(folder: str | Path, reference: str | Path, d: float | None = None,
+               reference_forces: HydroForces | None = None) -> float | None:
     """The drag error of a run against a reference run: RMS_{i,k} |F_i − F_i,ref| / RMS_{i,k} |F_i,ref|.
 
     F_i(t_k) is the hydrodynamic force on grain i [N] written by the fluid model at each record
@@ -123,6 +127,8 @@ def drag_error(folder: str | Path, reference: str | Path, d: float | None = None
         folder: the run folder.
         reference: the reference's run folder.
         d: the grain diameter [m], for the check of the positions (None: ids only).
+        reference_forces: the reference's `read_hydro_forces` when already read (a study compares every
+            setting with one reference), None: read from ``reference``.
 
     Returns:
         The relative error [-]; None if either run wrote no forces (a dry run) or they share no record time.
@@ -132,7 +138,8 @@ def drag_error(folder: str | Path, reference: str | Path, d: float | None = None
     """
     from vansfem.runs.outputs import read_hydro_forces
 
-    run, ref = read_hydro_forces(folder), read_hydro_forces(reference)
+    run = read_hydro_forces(folder)
+    ref = read_hydro_forces(reference) if reference_forces is None else reference_forces
     if run is None or ref is None:
         return None
     if not np.array_equal(run.ids, ref.ids):
@@ -467,7 +474,10 @@ def speed_accuracy(scene: Any, vary: Mapping[str, Sequence[Any]] | Sequence[str 
         found = {lab: _measures(f, d) for lab, f in zip(labels, folders, strict=True)}
         refm = found[ref_label]
         t_r, x_r, y_r = refm["series"]
-        for label, setting in zip(labels, settings, strict=True):
+        from vansfem.runs.outputs import read_hydro_forces
+
+        ref_forces = read_hydro_forces(folders[first])        # once, not once per setting
+        for label, setting, folder in zip(labels, settings, folders, strict=True):
             m = found[label]
             t, x, y = m.pop("series")
             row = {"label": label, "changes": {k: v for k, v in setting.items() if k != "label"}, **m,
@@ -475,7 +485,7 @@ def speed_accuracy(scene: Any, vary: Mapping[str, Sequence[Any]] | Sequence[str 
                    "runout_err": m["runout"] - refm["runout"], "T95_err": m["T95"] - refm["T95"],
                    "ek_peak_err": m["ek_peak"] / refm["ek_peak"] - 1.0 if refm["ek_peak"] else math.nan,
                    "drag_err": None if _other_column(setting, settings[first]) else
-                   drag_error(folders[labels.index(label)], folders[first], d)}
+                   drag_error(folder, folders[first], d, reference_forces=ref_forces)}
             rows.append(row)
         front = pareto_front([r.get(cost, math.nan) for r in rows],
                              [math.nan if r[error] is None else abs(r[error]) for r in rows])
