@@ -51,6 +51,7 @@ from dem.walls import Domain
 from meshes.box import box_mesh
 from vansfem.coupling.projection import Projector
 from vansfem.coupling.step import VANSDEMCoupling
+from vansfem.runs.checkpoint import _value
 from vansfem.vans.boundary import FreeSlip, NoSlip
 from vansfem.vans.closures import DragLaw
 from vansfem.vans.solver import VANSSolver
@@ -119,8 +120,7 @@ def _npz(d: dict | None) -> dict | None:
     np.savez(buf, **d)
     buf.seek(0)
     with np.load(buf, allow_pickle=False) as f:
-        return {k: (f[k].item() if f[k].ndim == 0 and f[k].dtype.kind != "U" else
-                    str(f[k]) if f[k].ndim == 0 else f[k]) for k in f.files}
+        return {k: _value(f[k]) for k in f.files}
 
 
 def save(sim, solver, proj, cpl) -> dict:
